@@ -78,6 +78,11 @@ __all__ = ["Scheduler", "current_scheduler"]
 
 logger = logging.getLogger("ivy_async")
 
+# Hook calls that belong to a suspension or a resumption. Once the run has ended (a hook earlier
+# in the same line cancelled it, say), the ones not yet begun are skipped: only its terminal end
+# follows.
+_PASSING = frozenset({"suspend", "resume", "end(SUSPENDED)"})
+
 _current: contextvars.ContextVar[Scheduler | None] = contextvars.ContextVar(
     "ivy_async_scheduler", default=None
 )
@@ -887,9 +892,15 @@ class Scheduler:
     def _call_hooks(
         self, run: Run, calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]]
     ) -> list[tuple[str, Awaitable[Any]]]:
-        """Call each hook; report the ones that raise; return the awaitables still to await."""
+        """Call each hook; report the ones that raise; return the awaitables still to await.
+
+        A suspension or resume hook is skipped once the run has ended (an earlier hook in the
+        line may have cancelled it).
+        """
         pending: list[tuple[str, Awaitable[Any]]] = []
         for label, fn, args in calls:
+            if label in _PASSING and not run.state.live:
+                continue
             try:
                 result = fn(*args)
             except Exception as exc:
@@ -937,14 +948,11 @@ class Scheduler:
             with anyio.CancelScope(shield=True):
                 if after is not None:
                     await after.wait()
-                    calls = calls or []
-                    if not run.state.live:  # ended while these waited: it will not resume
-                        calls = [call for call in calls if call[0] != "resume"]
-                    pending = self._call_hooks(run, calls)
+                    pending = self._call_hooks(run, calls or [])
                 for label, awaitable in pending:
-                    if label == "resume" and not run.state.live:
-                        # Ended before this async resume hook began: the run never resumes, so
-                        # none of the hook's code runs (its end hook comes next).
+                    if label in _PASSING and not run.state.live:
+                        # Ended before this async suspension or resume hook began: none of the
+                        # hook's code runs (its terminal end hook comes next).
                         close = getattr(awaitable, "close", None)
                         if callable(close):
                             close()

@@ -16,6 +16,7 @@ import pytest
 from ivy_async import (
     Command,
     CompositionError,
+    ConflictBehavior,
     Context,
     EndCondition,
     InterruptedBehavior,
@@ -481,3 +482,45 @@ async def test_outside_cancellation_does_not_unwind_a_re_suspended_run_before_sh
             await anyio.sleep_forever()
     assert outer.cancelled_caught
     assert states == [RunState.INTERRUPTED]
+
+
+async def test_a_group_cancelled_by_its_childs_suspension_hook_gets_no_end_suspended_after_it(
+    sched: Scheduler,
+) -> None:
+    # Suspending a sequence calls its child's end(SUSPENDED), then its own. The child's hook
+    # cancelled the sequence; the sequence's end(SUSPENDED) used to be called all the same, after
+    # the run had ended, and then its terminal end.
+    log: list[tuple[str, EndCondition]] = []
+
+    async def quick(ctx: Context) -> None:
+        pass
+
+    async def forever(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    def child_end(condition: EndCondition) -> None:
+        log.append(("child", condition))
+        if condition is EndCondition.SUSPENDED:
+            sched.cancel(group)
+
+    group = (
+        sequential(
+            Command(quick, name="quick", requires="arm"),
+            Command(forever, name="forever").set_end(child_end),
+        )
+        .named("group")
+        .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
+        .set_end(lambda condition: log.append(("group", condition)))
+    )
+    run = sched.schedule(group)
+    await sched.settle()
+    taker = Command(forever, name="taker", requires="arm")
+    sched.schedule(taker.set_conflict_behavior(ConflictBehavior.OVERRIDE))
+    await sched.settle()
+    assert run.state is RunState.INTERRUPTED
+    assert log == [
+        ("child", EndCondition.SUSPENDED),
+        ("child", EndCondition.INTERRUPTED),
+        ("group", EndCondition.INTERRUPTED),
+    ]

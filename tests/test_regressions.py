@@ -484,12 +484,13 @@ async def test_outside_cancellation_does_not_unwind_a_re_suspended_run_before_sh
     assert states == [RunState.INTERRUPTED]
 
 
+@pytest.mark.parametrize("hooks", ["plain", "async"])
 async def test_a_group_cancelled_by_its_childs_suspension_hook_gets_no_end_suspended_after_it(
-    sched: Scheduler,
+    sched: Scheduler, hooks: str
 ) -> None:
     # Suspending a sequence calls its child's end(SUSPENDED), then its own. The child's hook
-    # cancelled the sequence; the sequence's end(SUSPENDED) used to be called all the same, after
-    # the run had ended, and then its terminal end.
+    # cancelled the sequence; the sequence's end(SUSPENDED) used to be called (or, async, awaited)
+    # all the same, after the run had ended, and then its terminal end.
     log: list[tuple[str, EndCondition]] = []
 
     async def quick(ctx: Context) -> None:
@@ -504,14 +505,26 @@ async def test_a_group_cancelled_by_its_childs_suspension_hook_gets_no_end_suspe
         if condition is EndCondition.SUSPENDED:
             sched.cancel(group)
 
+    def group_end(condition: EndCondition) -> None:
+        log.append(("group", condition))
+
+    async def async_child_end(condition: EndCondition) -> None:
+        await anyio.lowlevel.checkpoint()
+        child_end(condition)
+
+    async def async_group_end(condition: EndCondition) -> None:
+        await anyio.lowlevel.checkpoint()
+        group_end(condition)
+
+    plain = hooks == "plain"
     group = (
         sequential(
             Command(quick, name="quick", requires="arm"),
-            Command(forever, name="forever").set_end(child_end),
+            Command(forever, name="forever").set_end(child_end if plain else async_child_end),
         )
         .named("group")
         .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
-        .set_end(lambda condition: log.append(("group", condition)))
+        .set_end(group_end if plain else async_group_end)
     )
     run = sched.schedule(group)
     await sched.settle()

@@ -417,7 +417,7 @@ class Rec:
     resumes: int = 0
     in_hook: str = ""  # the hook of this run executing now
     terminal_entered: bool = False
-    granted_back: bool = False  # a Resumed event since the last end(SUSPENDED)
+    granted_back: bool = False  # resumed (a Resumed event) since the last end(SUSPENDED)
     children: dict[str, Child] = field(default_factory=dict)
     log: list[str] = field(default_factory=list)
 
@@ -872,7 +872,10 @@ class World:
             if rec.terminal:
                 self.fail(f"{rec}: end(SUSPENDED) called after its terminal end")
             rec.pending_resume = True
-            rec.granted_back = False
+            # Hooks follow decisions: a run granted back before its end(SUSPENDED) was called
+            # (the holder that suspended it was cancelled before it began, say) is already
+            # RUNNING here, and its resumption comes after this hook.
+            rec.granted_back = rec.run.state is RunState.RUNNING
             return Code(rec, None)
         candidates = [
             r

@@ -6,6 +6,7 @@ the scheduler arbitrates who runs, who waits in line, who is suspended and resum
 
 from __future__ import annotations
 
+from ._bindings import Binding as Binding
 from ._clock import Clock as Clock
 from ._clock import MonotonicClock as MonotonicClock
 from ._command import Command as Command
@@ -48,6 +49,7 @@ from ._utilities import wait_until as wait_until
 
 __all__ = (
     "NOOP",
+    "Binding",
     "BlockedBehavior",
     "Clock",
     "Command",

@@ -33,7 +33,8 @@ lint: $(STAMP)
 	$(PY) -m mypy
 
 # The long soak (benchmarks/soak.py: 1,000,000 ticks of churn on asyncio, 200,000 on trio; memory,
-# tasks and tables must stay flat) and the stateful suite with 10,000 scenarios per backend.
+# tasks and tables must stay flat) and the stateful suite: 10,000 general and 5,000 suspension
+# scenarios per backend.
 soak: $(STAMP)
 	$(PY) -m benchmarks.soak --ticks 1000000 --backend asyncio
 	$(PY) -m benchmarks.soak --ticks 200000 --backend trio

@@ -277,12 +277,19 @@ def _hooks(
     return st.none() | plain | plain | nested
 
 
+_requires = st.frozensets(st.sampled_from(REQS), max_size=2)
+
+
 def _leaves(
-    steps: st.SearchStrategy[Step], hooks: st.SearchStrategy[Hook | None]
+    steps: st.SearchStrategy[Step],
+    hooks: st.SearchStrategy[Hook | None],
+    *,
+    requires: st.SearchStrategy[frozenset[str]] = _requires,
+    interrupted: st.SearchStrategy[InterruptedBehavior] = _interrupted,
 ) -> st.SearchStrategy[Spec]:
     return st.builds(
         Spec,
-        requires=st.frozensets(st.sampled_from(REQS), max_size=2),
+        requires=requires,
         kind=st.sampled_from(["body", "built"]),
         steps=st.lists(steps, max_size=4).map(tuple),
         ending=st.sampled_from(["finish", "forever", "forever", "finish", "raise"]),
@@ -290,7 +297,7 @@ def _leaves(
         on_end=hooks,
         on_resume=hooks,
         priority=_priorities,
-        interrupted=_interrupted,
+        interrupted=interrupted,
         blocked=_blocked,
         conflict=_conflict,
     )
@@ -303,7 +310,11 @@ leaf_specs = _leaves(_plain_steps, _hooks(None))
 
 
 @st.composite
-def _compositions(draw: st.DrawFn) -> Spec:
+def _compositions(
+    draw: st.DrawFn,
+    interrupted: st.SearchStrategy[InterruptedBehavior] = _interrupted,
+    min_extra: int = 0,
+) -> Spec:
     kind = draw(st.sampled_from(["seq", "par", "race", "deadline", "repeat", "loop"]))
     count = 1 if kind in ("repeat", "loop") else draw(st.integers(1, 3))
     children: list[Spec] = []
@@ -315,7 +326,7 @@ def _compositions(draw: st.DrawFn) -> Spec:
             used |= child.requires
         children.append(child)
     union = frozenset().union(*(c.requires for c in children))
-    extra = draw(st.frozensets(st.sampled_from(REQS), max_size=1))  # requiring() adds
+    extra = draw(st.frozensets(st.sampled_from(REQS), min_size=min_extra, max_size=1))
     return Spec(
         requires=union | extra,
         kind=kind,
@@ -327,7 +338,7 @@ def _compositions(draw: st.DrawFn) -> Spec:
         children=tuple(children),
         times=draw(st.integers(0, 2)),
         priority=draw(_priorities),
-        interrupted=draw(_interrupted),
+        interrupted=draw(interrupted),
         blocked=draw(_blocked),
         conflict=draw(_conflict),
     )
@@ -380,6 +391,49 @@ operations: st.SearchStrategy[Op] = st.one_of(
 )
 scenarios = st.lists(operations, min_size=8, max_size=30)
 
+# Suspension scenarios: every command the scenario schedules holds a requirement and suspends
+# when interrupted, and the operations are mostly bumps (a top-priority command on an earlier
+# one's requirements), ticks and cancels, so that most scenarios suspend runs, resume them,
+# suspend them again and cancel them in every phase of that cycle. Children, and commands that
+# bodies and hooks schedule, are drawn as in the general suite.
+_suspending = st.just(InterruptedBehavior.SUSPEND)
+suspending_specs = _leaves(
+    _top_steps,
+    _hooks(leaf_specs),
+    requires=st.frozensets(st.sampled_from(REQS), min_size=1, max_size=2),
+    interrupted=_suspending,
+) | _compositions(interrupted=_suspending, min_extra=1)
+_s_schedule = st.builds(Schedule, suspending_specs)
+_s_cancel = st.builds(Cancel, st.integers(0, 7), st.booleans())
+_s_decisions: st.SearchStrategy[Decision] = st.one_of(
+    _s_schedule, _bump, _bump, _s_cancel, st.builds(Reschedule, st.integers(0, 7))
+)
+suspension_operations: st.SearchStrategy[Op] = st.one_of(
+    _s_schedule,
+    _s_schedule,
+    _s_schedule,
+    _reschedule,
+    _bump,
+    _bump,
+    _bump,
+    _s_cancel,
+    _s_cancel,
+    _tick,
+    _tick,
+    _tick,
+    st.builds(Advance, st.sampled_from([0.01, 0.03, 0.1])),
+    st.builds(Flag, st.integers(0, 1), st.booleans()),
+    st.builds(Fire, st.integers(0, 1)),
+    st.builds(Burst, st.lists(_s_decisions, min_size=2, max_size=4).map(tuple)),
+    st.builds(Burst, st.lists(_s_decisions, min_size=2, max_size=4).map(tuple)),
+    st.builds(
+        Shutdown,
+        st.sampled_from(["normal", "raise", "cancel"]),
+        st.lists(_s_decisions, max_size=3).map(tuple),
+    ),
+)
+suspension_scenarios = st.lists(suspension_operations, min_size=8, max_size=24)
+
 # -- the model -----------------------------------------------------------------------------------
 
 
@@ -418,6 +472,7 @@ class Rec:
     in_hook: str = ""  # the hook of this run executing now
     terminal_entered: bool = False
     granted_back: bool = False  # resumed (a Resumed event) since the last end(SUSPENDED)
+    regrants: int = 0  # Resumed events
     children: dict[str, Child] = field(default_factory=dict)
     log: list[str] = field(default_factory=list)
 
@@ -886,7 +941,11 @@ class World:
             self.fail(f"{name}: end({condition.name}) with no ended run owed one")
             return None
         matching = [r for r in candidates if TERMINAL_CONDITION.get(r.run.state) is condition]
-        rec = (matching or candidates)[0]
+        # A hook does not say which run it ends. Two ended runs of one command may unwind at once
+        # (a suspended run that was cancelled holds nothing, so a new run of the same command may
+        # begin meanwhile): the one whose body has already exited is the one ending now.
+        exited = [r for r in matching if r.spec.kind != "body" or r.body_exited]
+        rec = (exited or matching or candidates)[0]
         if rec.spec.kind == "body" and not rec.body_exited:
             self.fail(f"{rec}: end({condition.name}) before the body's finally blocks ran")
         rec.terminal.append(condition)
@@ -1052,6 +1111,7 @@ class World:
         elif isinstance(event, Resumed):
             if rec is not None:
                 rec.granted_back = True
+                rec.regrants += 1
             self.check_served_in_order(run)
         elif isinstance(event, Ended) and rec is not None:
             rec.unwinding = rec.parked
@@ -1452,6 +1512,8 @@ async def run_scenario(ops: list[Op]) -> World:
 
 CI = os.environ.get("HYPOTHESIS_PROFILE") == "ci"
 EXAMPLES = int(os.environ.get("IVY_STATEFUL_EXAMPLES", "2000" if CI else "200"))
+# The suspension-focused scenarios: half as many again (on top of the general ones).
+SUSPENSION_EXAMPLES = max(1, EXAMPLES // 2)
 
 
 class _Count(logging.Handler):
@@ -1478,10 +1540,8 @@ def counted_reports() -> Iterator[_Count]:
         logger.propagate = old
 
 
-@pytest.mark.timeout(int(os.environ.get("IVY_STATEFUL_TIMEOUT", "900")))
-@settings(max_examples=EXAMPLES, deadline=None, derandomize=CI)
-@given(ops=scenarios)
-async def test_nothing_is_ever_lost(ops: list[Op]) -> None:
+async def check_scenario(ops: list[Op]) -> None:
+    """Run ``ops`` (the model checks after every step), then tag what the scenario exercised."""
     for i, op in enumerate(ops):
         note(f"{i}: {op!r}")
     with counted_reports() as reports:
@@ -1492,7 +1552,8 @@ async def test_nothing_is_ever_lost(ops: list[Op]) -> None:
     event(f"runs: {min(len(recs), 20) // 5 * 5}+")
     for label, seen in (
         ("a run was suspended", any(r.suspensions for r in recs)),
-        ("a suspended run resumed", any(r.resumes or r.granted_back for r in recs)),
+        ("a suspended run resumed", any(r.resumes or r.regrants for r in recs)),
+        ("a run was suspended twice", any(r.suspensions > 1 for r in recs)),
         ("a run waited in the queue", any(r.run.state is RunState.CANCELLED for r in recs)),
         ("a composition ran", any(r.spec.composed and r.started for r in recs)),
         ("a ctx.run child ran", any(".i" in c for r in recs for c in r.children)),
@@ -1502,3 +1563,17 @@ async def test_nothing_is_ever_lost(ops: list[Op]) -> None:
     ):
         if seen:
             event(label)
+
+
+@pytest.mark.timeout(int(os.environ.get("IVY_STATEFUL_TIMEOUT", "900")))
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=CI)
+@given(ops=scenarios)
+async def test_nothing_is_ever_lost(ops: list[Op]) -> None:
+    await check_scenario(ops)
+
+
+@pytest.mark.timeout(int(os.environ.get("IVY_STATEFUL_TIMEOUT", "900")))
+@settings(max_examples=SUSPENSION_EXAMPLES, deadline=None, derandomize=CI)
+@given(ops=suspension_scenarios)
+async def test_nothing_is_ever_lost_across_suspensions(ops: list[Op]) -> None:
+    await check_scenario(ops)

@@ -537,3 +537,75 @@ async def test_a_group_cancelled_by_its_childs_suspension_hook_gets_no_end_suspe
         ("child", EndCondition.INTERRUPTED),
         ("group", EndCondition.INTERRUPTED),
     ]
+
+
+async def test_step_sequence_starts_no_next_child_after_a_childs_end_hook_cancelled_it(
+    sched: Scheduler,
+) -> None:
+    # A sequence of built commands runs inline in the tick. The first child finished and its end
+    # hook cancelled the sequence; the sequence used to start the second child all the same,
+    # after the run had ended.
+    calls: list[str] = []
+
+    def first_end(condition: EndCondition) -> None:
+        calls.append(f"first end({condition.name})")
+        sched.cancel(seq)
+
+    first = (
+        Command.build()
+        .named("first")
+        .set_execute(lambda: calls.append("first execute"))
+        .set_done(lambda: True)
+        .set_end(first_end)
+    )
+    second = (
+        Command.build()
+        .named("second")
+        .set_start(lambda: calls.append("second start"))
+        .set_execute(lambda: calls.append("second execute"))
+    )
+    seq = sequential(first, second).named("seq")
+    run = sched.schedule(seq)
+    await sched.settle()
+    await sched.tick()
+    await sched.tick()
+    assert run.state is RunState.INTERRUPTED
+    assert calls == ["first execute", "first end(NATURALLY)"]
+
+
+async def test_step_group_steps_no_other_child_after_a_childs_end_hook_cancelled_it(
+    sched: Scheduler,
+) -> None:
+    # A parallel of built commands steps its children in order within the tick. The first child
+    # finished and its end hook cancelled the group; the second child used to be stepped once
+    # more in the same step, after the run had ended.
+    calls: list[str] = []
+    finish = [False]
+
+    def first_end(condition: EndCondition) -> None:
+        calls.append(f"first end({condition.name})")
+        if condition is EndCondition.NATURALLY:
+            sched.cancel(group)
+
+    first = (
+        Command.build()
+        .named("first")
+        .set_execute(lambda: calls.append("first execute"))
+        .set_done(lambda: finish[0])
+        .set_end(first_end)
+    )
+    second = (
+        Command.build()
+        .named("second")
+        .set_execute(lambda: calls.append("second execute"))
+        .set_end(lambda condition: calls.append(f"second end({condition.name})"))
+    )
+    group = parallel(first, second).named("group")
+    run = sched.schedule(group)
+    await sched.settle()
+    await sched.tick()
+    calls.clear()
+    finish[0] = True
+    await sched.tick()
+    assert run.state is RunState.INTERRUPTED
+    assert calls == ["first execute", "first end(NATURALLY)", "second end(INTERRUPTED)"]

@@ -1057,7 +1057,9 @@ class World:
                 child.pending_resume = False
         if what == "on_resume" and self.closing:
             self.fail(f"{who}: resumed during shutdown")
-        if not hook and what not in ("finally", "after ctx.run"):
+        # (done() follows execute() in the same step even when execute() just suspended the
+        # run: it does not make a parked run active again.)
+        if not hook and what not in ("finally", "after ctx.run", "done"):
             rec.parked = False
         if not rec.unwinding:
             self.check_exclusive(rec, who, what)
@@ -1516,6 +1518,10 @@ EXAMPLES = int(os.environ.get("IVY_STATEFUL_EXAMPLES", "2000" if CI else "200"))
 SUSPENSION_EXAMPLES = max(1, EXAMPLES // 2)
 
 
+# Real seconds: a scenario takes milliseconds; one still running after this has deadlocked.
+SCENARIO_BOUND = float(os.environ.get("IVY_STATEFUL_BOUND", "30"))
+
+
 class _Count(logging.Handler):
     def __init__(self) -> None:
         super().__init__(logging.ERROR)
@@ -1544,8 +1550,9 @@ async def check_scenario(ops: list[Op]) -> None:
     """Run ``ops`` (the model checks after every step), then tag what the scenario exercised."""
     for i, op in enumerate(ops):
         note(f"{i}: {op!r}")
-    with counted_reports() as reports:
+    with counted_reports() as reports, anyio.move_on_after(SCENARIO_BOUND) as bound:
         world = await run_scenario(ops)
+    assert not bound.cancelled_caught, f"the scenario hung: unfinished after {SCENARIO_BOUND} s"
     assert reports.count >= world.faults_fired, "an injected failure was not reported"
     # What the scenario exercised (see --hypothesis-show-statistics).
     recs = world.recs

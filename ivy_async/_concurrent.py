@@ -418,7 +418,7 @@ class Group:
             if activation in run._frames:
                 run._frames.remove(activation)
             with anyio.CancelScope(shield=True):
-                await _end_frame(sched, run, activation, condition)
+                await _end_frame(sched, run, activation, condition, strand)
             if error is not None and self.decided:
                 sched._report(run, f"child {self.children[i].name!r} raised while ending", error)
                 error = None  # reported: the cancellation branch of run() must not repeat it

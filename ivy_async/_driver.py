@@ -50,12 +50,27 @@ _RUNNING = RunState.RUNNING  # checked first, by identity: RunState.live is a (s
 class Strand:
     """One body coroutine of a run (a run has one, or one per concurrent child)."""
 
-    __slots__ = ("counted", "executing", "gate_abort", "park_gen", "resume_event", "run", "task")
+    __slots__ = (
+        "counted",
+        "executing",
+        "gate_abort",
+        "hook_counted",
+        "hook_owed",
+        "park_gen",
+        "resume_event",
+        "run",
+        "task",
+    )
 
     def __init__(self, run: Run) -> None:
         self.run = run
         self.counted = False
         self.executing = False
+        # A child's async end hook that this strand's body awaits (``_end_frame``) is owed work
+        # while it runs, except while the run is suspended: a suspended run owes nothing, and
+        # the tick must not wait for a hook whose next result the driver holds.
+        self.hook_owed = False
+        self.hook_counted = False
         self.park_gen = -1
         self.resume_event: anyio.Event | None = None
         self.task: Any = None  # trio: the strand's task, for the gate (see _park)
@@ -153,6 +168,9 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 # Delivered at once, unless the run was suspended again while it waited for
                 # that tick (the loop re-checks): then it is held like any other result.
                 send, error = None, exc
+            if strand.hook_owed and not strand.hook_counted and not run._paused:
+                strand.hook_counted = True  # the held hook goes on: owed again
+                sched._busy += 1
         if run.state is not _RUNNING and not run.state.live:
             tail = run._hook_tail
             if tail is not None:

@@ -74,7 +74,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
         _nesting.reset(token)
         run._frames.remove(activation)
         with anyio.CancelScope(shield=True):
-            await _end_frame(sched, run, activation, condition)
+            await _end_frame(sched, run, activation, condition, ctx._strand)
     return RunState.FINISHED
 
 
@@ -90,11 +90,13 @@ async def _drive_program(ctx: Context, activation: Activation) -> None:
         result = program.step()
 
 
-async def _end_frame(sched: Any, run: Any, activation: Activation, condition: EndCondition) -> None:
+async def _end_frame(
+    sched: Any, run: Any, activation: Activation, condition: EndCondition, strand: Any
+) -> None:
     calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
     if activation.program is not None and condition is not EndCondition.NATURALLY:
         calls.append(("stop", activation.program.stop, (condition,)))
     if activation.on_end is not None:
         calls.append((f"end({condition.name})", activation.on_end, (condition,)))
     for label, awaitable in sched._call_hooks(run, calls):
-        await sched._await_hook(run, label, awaitable)
+        await sched._await_hook(run, label, awaitable, strand)

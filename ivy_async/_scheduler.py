@@ -610,6 +610,10 @@ class Scheduler:
             if run._timer is not None:
                 self._timers.cancel(run._timer)
                 run._timer = None
+        for strand in run._strands:
+            if strand.hook_counted:  # a suspended run owes nothing (see _await_hook)
+                strand.hook_counted = False
+                self._slice_done()
         if run._executing:
             run._suspend_when_quiet = True
         else:
@@ -856,6 +860,9 @@ class Scheduler:
                     strand.counted = True  # owed: until it is parked at the gate again
                     self._busy += 1
                     strand.resume_event.set()
+                elif strand.hook_owed and not strand.hook_counted:
+                    strand.hook_counted = True  # its hook, not held meanwhile, is owed again
+                    self._busy += 1
             activation = run._activation
             if activation is not None and activation.program is not None:
                 wake_at = run._wake_at
@@ -966,14 +973,24 @@ class Scheduler:
             done.set()
             self._slice_done()
 
-    async def _await_hook(self, run: Run, label: str, awaitable: Awaitable[Any]) -> None:
+    async def _await_hook(
+        self, run: Run, label: str, awaitable: Awaitable[Any], strand: Strand | None = None
+    ) -> None:
         """Await one async hook, bounded by ``hook_timeout``; report failures, never raise.
 
         The hook is owed work (``_busy``) while it runs: a child's hook awaited inside a body
         would otherwise look like a foreign await, and the tick would return before it (and the
-        hand-off to the next child) had happened.
+        hand-off to the next child) had happened. Inside a body (``strand`` given) it is owed
+        only while the run is not suspended: suspending the run releases it (``_suspend``) and
+        the driver owes it again when the run continues.
         """
-        self._busy += 1
+        if strand is None:
+            self._busy += 1
+        else:
+            strand.hook_owed = True
+            if not run._paused:
+                strand.hook_counted = True
+                self._busy += 1
         try:
             with anyio.move_on_after(self._hook_timeout) as scope:
                 try:
@@ -981,7 +998,13 @@ class Scheduler:
                 except Exception as exc:
                     self._report(run, f"raised in {label}", exc)
         finally:
-            self._slice_done()
+            if strand is None:
+                self._slice_done()
+            else:
+                strand.hook_owed = False
+                if strand.hook_counted:
+                    strand.hook_counted = False
+                    self._slice_done()
         if scope.cancelled_caught:
             self._report(run, "hung", HookTimeoutError(label, run.command.name, self._hook_timeout))
 

@@ -609,3 +609,56 @@ async def test_step_group_steps_no_other_child_after_a_childs_end_hook_cancelled
     await sched.tick()
     assert run.state is RunState.INTERRUPTED
     assert calls == ["first execute", "first end(NATURALLY)", "second end(INTERRUPTED)"]
+
+
+async def test_settle_returns_while_a_suspended_run_holds_its_childs_async_end_hook(
+    sched: Scheduler,
+) -> None:
+    # A child's async end hook, awaited inside its sequence's body, counted as owed work. The
+    # sequence was suspended while the hook ran; the driver held the hook with the body, but the
+    # count stayed, so settle() and every tick waited for a run that could not go on: the
+    # scheduler hung.
+    release = anyio.Event()
+    log: list[str] = []
+
+    async def first_end(condition: EndCondition) -> None:
+        log.append("hook begins")
+        await release.wait()
+        log.append("hook ends")
+
+    async def quick(ctx: Context) -> None:
+        pass
+
+    async def forever(ctx: Context) -> None:
+        log.append("second starts")
+        while True:
+            await ctx.tick()
+
+    parent = (
+        sequential(Command(quick, name="first").set_end(first_end), Command(forever, name="second"))
+        .requiring("arm")
+        .named("parent")
+        .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
+    )
+    run = sched.schedule(parent)
+    await anyio.wait_all_tasks_blocked()
+    assert log == ["hook begins"]
+
+    async def hold(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    bumper = sched.schedule(Command(hold, name="bumper", requires="arm", priority=1))
+    with anyio.fail_after(5):  # a bound, not a synchronisation: settle() used to never return
+        await sched.settle()
+        await sched.tick()
+    assert run.state is RunState.SUSPENDED
+    assert bumper.state is RunState.RUNNING
+    release.set()
+    await anyio.wait_all_tasks_blocked()
+    assert log == ["hook begins"]  # the hook is held with its run's body
+    bumper.cancel()
+    await sched.settle()
+    await sched.tick()
+    assert run.state is RunState.RUNNING
+    assert log == ["hook begins", "hook ends", "second starts"]

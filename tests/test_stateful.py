@@ -473,6 +473,7 @@ class Rec:
     terminal_entered: bool = False
     granted_back: bool = False  # resumed (a Resumed event) since the last end(SUSPENDED)
     regrants: int = 0  # Resumed events
+    held: bool = False  # suspended while a child's async terminal end hook ran (see frozen())
     children: dict[str, Child] = field(default_factory=dict)
     log: list[str] = field(default_factory=list)
 
@@ -855,6 +856,8 @@ class World:
         owner = code.child if code.child is not None else code.rec
         owner.in_hook = ""
         self.leave(code)
+        if code.child is not None and _terminal_label(label):
+            code.rec.held = False
         if label.startswith("end("):
             # Stopped (for now): the handover may proceed. A composition's hooks and its
             # children's run one after another, in any order: the last one to return counts.
@@ -1073,8 +1076,16 @@ class World:
         if code.rec.depth < 0:  # pragma: no cover - instrument bug
             raise AssertionError(f"{code.rec}: negative depth")
 
+    def frozen(self, rec: Rec) -> bool:
+        """The run was suspended while a child's async terminal end hook, awaited by its body,
+        was in progress: the driver holds that hook with the body, so it executes nothing until
+        the run has resumed and the next tick has come (or the run is ended)."""
+        if not rec.held or rec.in_hook:
+            return False
+        return rec.run.state is RunState.SUSPENDED or rec.run.state is RunState.RUNNING
+
     def busy(self, rec: Rec) -> bool:
-        if rec.unwinding:
+        if rec.unwinding or self.frozen(rec):
             return False
         if rec.depth > 0:
             return True
@@ -1109,6 +1120,9 @@ class World:
             self.arrival[run] = self.arrivals
             if isinstance(event, Suspended) and rec is not None:
                 rec.parked = True
+                rec.held = rec.held or any(
+                    _terminal_label(c.in_hook) for c in rec.children.values()
+                )
                 rec.suspensions += 1
         elif isinstance(event, Resumed):
             if rec is not None:
@@ -1278,7 +1292,7 @@ class World:
 
     def check_rec_at_rest(self, rec: Rec, where: str) -> None:
         state = rec.run.state
-        if rec.depth:
+        if rec.depth and not self.frozen(rec):
             self.fail(f"{where}: {rec} still executing at rest")
         if state.live:
             return
@@ -1383,6 +1397,10 @@ class World:
         leftover = {k: v for k, v in tables.items() if v}
         if leftover:
             self.fail(f"{where}: tables not empty after shutdown: {leftover}")
+
+
+def _terminal_label(label: str) -> bool:
+    return label.startswith("end(") and label != "end(SUSPENDED)"
 
 
 def _who(code: Code) -> str:

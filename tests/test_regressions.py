@@ -662,3 +662,49 @@ async def test_settle_returns_while_a_suspended_run_holds_its_childs_async_end_h
     await sched.tick()
     assert run.state is RunState.RUNNING
     assert log == ["hook begins", "hook ends", "second starts"]
+
+
+async def test_a_childs_async_end_hook_still_waiting_when_its_parent_resumes_is_owed_again(
+    sched: Scheduler,
+) -> None:
+    # The companion of the test above: the parent resumes before the hook's await completes, so
+    # the driver never held it. From the resumption the hook is owed work again: settle() waits
+    # for it and for the hand-off to the next child.
+    release = anyio.Event()
+    log: list[str] = []
+
+    async def first_end(condition: EndCondition) -> None:
+        log.append("hook begins")
+        await release.wait()
+        log.append("hook ends")
+
+    async def quick(ctx: Context) -> None:
+        pass
+
+    async def second(ctx: Context) -> None:
+        log.append("second starts")
+        while True:
+            await ctx.tick()
+
+    async def hold(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    parent = (
+        sequential(Command(quick, name="first").set_end(first_end), Command(second, name="second"))
+        .requiring("arm")
+        .named("parent")
+        .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
+    )
+    run = sched.schedule(parent)
+    await anyio.wait_all_tasks_blocked()
+    bumper = sched.schedule(Command(hold, name="bumper", requires="arm", priority=1))
+    with anyio.fail_after(5):
+        await sched.settle()
+    bumper.cancel()
+    await anyio.wait_all_tasks_blocked()
+    assert run.state is RunState.RUNNING
+    assert log == ["hook begins"]
+    release.set()
+    await sched.settle()
+    assert log == ["hook begins", "hook ends", "second starts"]

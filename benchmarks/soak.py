@@ -493,8 +493,8 @@ class _Count(logging.Handler):
     """Counts the failure reports instead of formatting them (formatting is not what is soaked,
     and its line cache would look like growth)."""
 
-    def __init__(self) -> None:
-        super().__init__(logging.WARNING)
+    def __init__(self, level: int) -> None:
+        super().__init__(level)
         self.count = 0
 
     def emit(self, record: logging.LogRecord) -> None:
@@ -502,9 +502,10 @@ class _Count(logging.Handler):
 
 
 @contextlib.contextmanager
-def counted_reports() -> Iterator[_Count]:
+def counted_reports(level: int = logging.WARNING) -> Iterator[_Count]:
+    """Count ivy_async's log records of ``level`` and above instead of printing them."""
     logger = logging.getLogger("ivy_async")
-    handler = _Count()
+    handler = _Count(level)
     propagate = logger.propagate
     logger.propagate = False
     logger.addHandler(handler)

@@ -35,12 +35,11 @@ order is seeded by Hypothesis (trio registers its random generator), so trio run
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,6 +49,7 @@ import pytest
 from hypothesis import event, given, note, settings
 from hypothesis import strategies as st
 
+from benchmarks.soak import counted_reports
 from ivy_async import (
     BlockedBehavior,
     Command,
@@ -837,7 +837,7 @@ class World:
             self.fail(
                 f"{rec}/{_who(code)}: {label} runs while its {owner.in_hook} has not returned"
             )
-        terminal = label.startswith("end(") and label != "end(SUSPENDED)"
+        terminal = _terminal_label(label)
         if terminal and child is None:
             if rec.terminal_entered:
                 self.fail(f"{rec}: {label} entered twice")
@@ -1031,7 +1031,7 @@ class World:
             self.fail(f"{who}: {what} runs while the run's {rec.in_hook} has not returned")
         if child is not None and child.in_hook and not hook:
             self.fail(f"{who}: {what} runs while its {child.in_hook} has not returned")
-        terminal_hook = hook and what.startswith("end(") and what != "end(SUSPENDED)"
+        terminal_hook = hook and _terminal_label(what)
         if rec.terminal and not (terminal_hook and child is None) and not (hook and child):
             self.fail(f"{who}: {what} after the run's terminal end {rec.terminal[0].name}")
         if start:
@@ -1540,35 +1540,12 @@ SUSPENSION_EXAMPLES = max(1, EXAMPLES // 2)
 SCENARIO_BOUND = float(os.environ.get("IVY_STATEFUL_BOUND", "30"))
 
 
-class _Count(logging.Handler):
-    def __init__(self) -> None:
-        super().__init__(logging.ERROR)
-        self.count = 0
-
-    def emit(self, record: logging.LogRecord) -> None:
-        self.count += 1
-
-
-@contextlib.contextmanager
-def counted_reports() -> Iterator[_Count]:
-    """Injected failures are reported through logging: count them instead of formatting them."""
-    logger = logging.getLogger("ivy_async")
-    handler = _Count()
-    old = logger.propagate
-    logger.propagate = False
-    logger.addHandler(handler)
-    try:
-        yield handler
-    finally:
-        logger.removeHandler(handler)
-        logger.propagate = old
-
-
 async def check_scenario(ops: list[Op]) -> None:
     """Run ``ops`` (the model checks after every step), then tag what the scenario exercised."""
     for i, op in enumerate(ops):
         note(f"{i}: {op!r}")
-    with counted_reports() as reports, anyio.move_on_after(SCENARIO_BOUND) as bound:
+    # Injected failures are reported through logging: count them instead of formatting them.
+    with counted_reports(logging.ERROR) as reports, anyio.move_on_after(SCENARIO_BOUND) as bound:
         world = await run_scenario(ops)
     assert not bound.cancelled_caught, f"the scenario hung: unfinished after {SCENARIO_BOUND} s"
     assert reports.count >= world.faults_fired, "an injected failure was not reported"

@@ -28,6 +28,8 @@ from ivy_async import (
 )
 from ivy_async.testing import VirtualClock
 
+from .helpers import Log, ticking
+
 pytestmark = pytest.mark.anyio
 
 
@@ -611,15 +613,9 @@ async def test_step_group_steps_no_other_child_after_a_childs_end_hook_cancelled
     assert calls == ["first execute", "first end(NATURALLY)", "second end(INTERRUPTED)"]
 
 
-async def test_settle_returns_while_a_suspended_run_holds_its_childs_async_end_hook(
-    sched: Scheduler,
-) -> None:
-    # A child's async end hook, awaited inside its sequence's body, counted as owed work. The
-    # sequence was suspended while the hook ran; the driver held the hook with the body, but the
-    # count stayed, so settle() and every tick waited for a run that could not go on: the
-    # scheduler hung.
-    release = anyio.Event()
-    log: list[str] = []
+def _sequence_with_a_waiting_end_hook(release: anyio.Event, log: list[str]) -> Command:
+    """A suspendable sequence on the arm: its first child ends at once and its async end hook
+    waits for ``release``; the second child logs its start, then ticks."""
 
     async def first_end(condition: EndCondition) -> None:
         log.append("hook begins")
@@ -629,26 +625,36 @@ async def test_settle_returns_while_a_suspended_run_holds_its_childs_async_end_h
     async def quick(ctx: Context) -> None:
         pass
 
-    async def forever(ctx: Context) -> None:
+    async def second(ctx: Context) -> None:
         log.append("second starts")
         while True:
             await ctx.tick()
 
-    parent = (
-        sequential(Command(quick, name="first").set_end(first_end), Command(forever, name="second"))
+    return (
+        sequential(Command(quick, name="first").set_end(first_end), Command(second, name="second"))
         .requiring("arm")
         .named("parent")
         .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
     )
-    run = sched.schedule(parent)
+
+
+def _bumper() -> Command:
+    return ticking(Log(), "bumper", requires=("arm",), priority=1)
+
+
+async def test_settle_returns_while_a_suspended_run_holds_its_childs_async_end_hook(
+    sched: Scheduler,
+) -> None:
+    # A child's async end hook, awaited inside its sequence's body, counted as owed work. The
+    # sequence was suspended while the hook ran; the driver held the hook with the body, but the
+    # count stayed, so settle() and every tick waited for a run that could not go on: the
+    # scheduler hung.
+    release = anyio.Event()
+    log: list[str] = []
+    run = sched.schedule(_sequence_with_a_waiting_end_hook(release, log))
     await anyio.wait_all_tasks_blocked()
     assert log == ["hook begins"]
-
-    async def hold(ctx: Context) -> None:
-        while True:
-            await ctx.tick()
-
-    bumper = sched.schedule(Command(hold, name="bumper", requires="arm", priority=1))
+    bumper = sched.schedule(_bumper())
     with anyio.fail_after(5):  # a bound, not a synchronisation: settle() used to never return
         await sched.settle()
         await sched.tick()
@@ -672,33 +678,9 @@ async def test_a_childs_async_end_hook_still_waiting_when_its_parent_resumes_is_
     # for it and for the hand-off to the next child.
     release = anyio.Event()
     log: list[str] = []
-
-    async def first_end(condition: EndCondition) -> None:
-        log.append("hook begins")
-        await release.wait()
-        log.append("hook ends")
-
-    async def quick(ctx: Context) -> None:
-        pass
-
-    async def second(ctx: Context) -> None:
-        log.append("second starts")
-        while True:
-            await ctx.tick()
-
-    async def hold(ctx: Context) -> None:
-        while True:
-            await ctx.tick()
-
-    parent = (
-        sequential(Command(quick, name="first").set_end(first_end), Command(second, name="second"))
-        .requiring("arm")
-        .named("parent")
-        .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
-    )
-    run = sched.schedule(parent)
+    run = sched.schedule(_sequence_with_a_waiting_end_hook(release, log))
     await anyio.wait_all_tasks_blocked()
-    bumper = sched.schedule(Command(hold, name="bumper", requires="arm", priority=1))
+    bumper = sched.schedule(_bumper())
     with anyio.fail_after(5):
         await sched.settle()
     bumper.cancel()

@@ -105,9 +105,29 @@ def _counter_body(counts: list[int], i: int) -> Callable[[Context], Coroutine[An
     return busy
 
 
+def _bumper(counts: list[int], i: int) -> Callable[[], None]:
+    """The synchronous twin of :func:`_counter_body`: a function that counts its calls."""
+
+    def bump() -> None:
+        counts[i] += 1
+
+    return bump
+
+
 def _check(counts: list[int], at_least: int, what: str) -> None:
     if min(counts) < at_least:
         raise RuntimeError(f"{what}: a command ran {min(counts)} times, expected {at_least}")
+
+
+async def _timed(
+    sched: Scheduler, ticks: int, counts: list[int], what: str, warm: bool = True
+) -> float:
+    """Settle what was scheduled, then time ``ticks`` ticks and check every counter ran each
+    tick (the warm-up ticks too, unless ``warm`` is false)."""
+    await sched.settle()
+    us = await _time_ticks(sched, ticks)
+    _check(counts, ticks + WARMUP_TICKS if warm else ticks, what)
+    return us
 
 
 # -- busy -----------------------------------------------------------------------------------------
@@ -119,9 +139,7 @@ async def busy_coroutine_us(n: int, ticks: int) -> float:
     async with Scheduler(period=None, clock=VirtualClock()) as sched:
         for i in range(n):
             sched.schedule(Command(_counter_body(counts, i), name=f"busy{i}"))
-        await sched.settle()
-        us = await _time_ticks(sched, ticks)
-        _check(counts, ticks + WARMUP_TICKS, "busy coroutine")
+        us = await _timed(sched, ticks, counts, "busy coroutine")
         sched.cancel_all()
     return us
 
@@ -130,18 +148,10 @@ async def busy_built_us(n: int, ticks: int) -> float:
     """µs per tick with ``n`` built commands: ``Command.build().set_execute(bump)``."""
     counts = [0] * n
 
-    def bumper(i: int) -> Callable[[], None]:
-        def bump() -> None:
-            counts[i] += 1
-
-        return bump
-
     async with Scheduler(period=None, clock=VirtualClock()) as sched:
         for i in range(n):
-            sched.schedule(Command.build().named(f"built{i}").set_execute(bumper(i)))
-        await sched.settle()
-        us = await _time_ticks(sched, ticks)
-        _check(counts, ticks + WARMUP_TICKS, "busy built")
+            sched.schedule(Command.build().named(f"built{i}").set_execute(_bumper(counts, i)))
+        us = await _timed(sched, ticks, counts, "busy built")
         sched.cancel_all()
     return us
 
@@ -171,18 +181,10 @@ async def utility_us(kind: str, n: int, ticks: int) -> float:
     factory = utilities()[kind]
     counts = [0] * n
 
-    def bumper(i: int) -> Callable[[], None]:
-        def bump() -> None:
-            counts[i] += 1
-
-        return bump
-
     async with Scheduler(period=None, clock=VirtualClock()) as sched:
         for i in range(n):
-            sched.schedule(factory(bumper(i)).named(f"{kind}{i}"))
-        await sched.settle()
-        us = await _time_ticks(sched, ticks)
-        _check(counts, ticks + WARMUP_TICKS, kind)
+            sched.schedule(factory(_bumper(counts, i)).named(f"{kind}{i}"))
+        us = await _timed(sched, ticks, counts, kind)
         sched.cancel_all()
     return us
 
@@ -228,9 +230,7 @@ async def mixed_us(n: int, ticks: int) -> float:
             sched.schedule(Command(_counter_body(counts, i), name=f"busy{i}"))
         for i in range(n - n_busy):
             sched.schedule(Command(sleeper, name=f"sleeper{i}"))
-        await sched.settle()
-        us = await _time_ticks(sched, ticks)
-        _check(counts, ticks + WARMUP_TICKS, "mixed")
+        us = await _timed(sched, ticks, counts, "mixed")
         sched.cancel_all()
     return us
 
@@ -289,9 +289,7 @@ async def parked_us(working: int, parked: int, ticks: int) -> float:
                 raise RuntimeError(f"parked: {waiting} runs are waiting, expected {2 * third}")
         for i in range(working):
             sched.schedule(Command(_counter_body(counts, i), name=f"busy{i}"))
-        await sched.settle()
-        us = await _time_ticks(sched, ticks)
-        _check(counts, ticks + WARMUP_TICKS, "parked")
+        us = await _timed(sched, ticks, counts, "parked")
         sched.cancel_all()
     return us
 
@@ -556,8 +554,6 @@ async def composition_us(kind: str, n: int, ticks: int) -> tuple[float, int]:
         counts = [0] * n
         children = [Command(_counter_body(counts, i), name=f"child{i}") for i in range(n)]
         sched.schedule(ivy_async.parallel(*children))
-        await sched.settle()
-        us = await _time_ticks(sched, ticks)
-        _check(counts, ticks, "parallel")
+        us = await _timed(sched, ticks, counts, "parallel", warm=False)
         sched.cancel_all()
     return us, 0

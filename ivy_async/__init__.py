@@ -35,6 +35,7 @@ from ._errors import SchedulerNotRunningError as SchedulerNotRunningError
 from ._run import Run as Run
 from ._scheduler import Scheduler as Scheduler
 from ._scheduler import current_scheduler as current_scheduler
+from ._subsystem import Subsystem as Subsystem
 from ._utilities import NOOP as NOOP
 from ._utilities import branch as branch
 from ._utilities import conditional as conditional
@@ -70,6 +71,7 @@ __all__ = (
     "Scheduler",
     "SchedulerNotRunningError",
     "StepProgram",
+    "Subsystem",
     "branch",
     "command",
     "conditional",

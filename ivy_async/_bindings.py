@@ -410,13 +410,17 @@ class Wiring:
     the default of every requirement that nobody holds and no waiter wants.
     """
 
-    __slots__ = ("_bindings", "_defaults", "_round", "_sched")
+    __slots__ = ("_bindings", "_defaults", "_round", "_sched", "after_defaults", "before_bindings")
 
     def __init__(self, sched: Scheduler) -> None:
         self._sched = sched
         self._bindings: dict[Binding, None] = {}
         self._defaults: dict[Hashable, Command] = {}
         self._round = 0
+        # Extension points, in call order: subsystems' periodic() reads sensors before any binding
+        # is polled; a robot's mode gate sees what the bindings and defaults just scheduled.
+        self.before_bindings: list[Callable[[], None]] = []
+        self.after_defaults: list[Callable[[], None]] = []
 
     # -- registration ----------------------------------------------------------------------------
 
@@ -475,6 +479,8 @@ class Wiring:
     # -- the tick, steps 1 and 2 -------------------------------------------------------------------
 
     def pre_tick(self) -> None:
+        for hook in self.before_bindings:
+            hook()
         if self._bindings:
             self._round += 1
             for binding in list(self._bindings):
@@ -487,6 +493,8 @@ class Wiring:
             for requirement, cmd in list(self._defaults.items()):
                 if requirement not in owner and not arbiter.is_wanted(requirement):
                     sched.schedule(cmd)
+        for hook in self.after_defaults:
+            hook()
 
     def _report(self, binding: Binding, exc: BaseException) -> None:
         where = getattr(binding, "_bound_at", "?")

@@ -1,27 +1,37 @@
-"""A RobotPy ``TimedRobot`` run by ivy_async through the sync bridge.
+"""A RobotPy robot on ``ivy_async.robotpy.IvyRobot``, half ivy_async and half commands2.
 
-Run it in RobotPy's simulator with ``python -m robotpy --main examples/robotpy_robot.py sim``
-(``pip install 'ivy-async[robotpy]'``); ``tests/test_robotpy_example.py`` drives it headless.
+Run it in RobotPy's simulator, or through pyfrc's built-in robot tests (``pip install
+'ivy-async[robotpy]'`` brings pyfrc), from this directory::
 
-- Two requirements: the drivetrain and the arm (plain Python objects owning their motors).
-- Default commands: drive with the sticks; hold the arm still.
-- Gamepad bindings: A raises the arm, B lowers it, the right bumper creeps (half speed) while
-  held, Y toggles a spin-in-place demo.
-- Autonomous: drive forward for a second, then raise the arm.
+    python -m robotpy --main robotpy_robot.py sim
+    python -m robotpy --main robotpy_robot.py test      # tests/pyfrc_test.py: pyfrc's own tests
 
-Every periodic method of ``TimedRobot`` is a plain call, so ``robotPeriodic`` reads the gamepad
-and calls ``sched.tick()``; command bodies stay ``async def``.
+``tests/test_robotpy_example.py`` (at the top of the repository) plays a whole match with it.
+
+The robot is what a commands2 team has halfway through moving to ivy_async:
+
+- The arm is still a ``commands2.Subsystem`` and lowering it still a ``commands2.Command``
+  class (``LowerArm``), run under ivy_async with ``from_commands2``; raising it and holding it
+  are ivy_async commands. One subsystem object arbitrates both kinds.
+- The drivetrain is an ivy_async ``Subsystem``; its default drives with the sticks.
+- Creeping (half speed while the right bumper is held) is an ivy_async command that commands2's
+  own trigger schedules, through ``as_commands2``: the button bindings a team already has keep
+  working while the commands behind them move over.
+- The other buttons are ivy_async bindings: A raises the arm, B lowers it, Y toggles a spin.
+- Autonomous (drive forward for a second, then raise the arm) runs for the length of the
+  autonomous period (``autonomous_mode.rise_to_fall``); disabling ends everything.
 """
 
 from __future__ import annotations
 
-import anyio
+import commands2
 import wpilib
+from commands2.button import CommandXboxController
 from wpilib.simulation import EncoderSim
 
-from ivy_async import Command, Context, EndCondition, InterruptedBehavior, command
+from ivy_async import Command, Context, EndCondition, InterruptedBehavior, Subsystem, command
 from ivy_async.gamepad import Gamepad
-from ivy_async.sync import SyncScheduler
+from ivy_async.robotpy import IvyRobot, as_commands2, from_commands2
 
 ARM_UP = 90.0  # degrees
 ARM_DOWN = 0.0
@@ -29,24 +39,15 @@ ARM_SPEED = 0.6  # motor output while moving the arm
 ARM_DEGREES_PER_SECOND_AT_FULL = 180.0  # the simulated arm's speed at output 1.0
 
 
-class FPGAClock:
-    """The robot's own clock: sim time in simulation (so pausing and stepping it works)."""
-
-    def now(self) -> float:
-        return wpilib.Timer.getFPGATimestamp()
-
-    async def sleep_until(self, deadline: float) -> None:  # only used by a periodic Scheduler
-        await anyio.sleep(max(0.0, deadline - self.now()))
-
-
 def _clamp(value: float) -> float:
     return max(-1.0, min(1.0, value))
 
 
-class Drivetrain:
-    """Two PWM motor controllers, driven arcade style."""
+class Drivetrain(Subsystem):
+    """Two PWM motor controllers, driven arcade style (an ivy_async subsystem)."""
 
     def __init__(self) -> None:
+        super().__init__(name="drivetrain")
         self.left = wpilib.PWMSparkMax(0)
         self.right = wpilib.PWMSparkMax(1)
         self.right.setInverted(True)
@@ -59,11 +60,16 @@ class Drivetrain:
         self.left.set(0.0)
         self.right.set(0.0)
 
+    def periodic(self) -> None:  # once per tick, before the bindings
+        wpilib.SmartDashboard.putNumber("drive left", self.left.get())
 
-class Arm:
-    """One motor and an encoder that reads the arm angle in degrees."""
+
+class Arm(commands2.Subsystem):
+    """One motor and an encoder that reads the arm angle in degrees (still a commands2 one)."""
 
     def __init__(self) -> None:
+        super().__init__()
+        self.setName("arm")
         self.motor = wpilib.PWMSparkMax(2)
         self.encoder = wpilib.Encoder(0, 1)
 
@@ -74,25 +80,48 @@ class Arm:
     def stop(self) -> None:
         self.motor.set(0.0)
 
+    def periodic(self) -> None:  # commands2's scheduler calls it, just before the ivy tick
+        wpilib.SmartDashboard.putNumber("arm angle", self.angle)
 
-class Robot(wpilib.TimedRobot):
-    # robotInit (not __init__) makes the scheduler: it must live in the thread that runs the
-    # robot loop, and robotInit runs there (inside startCompetition).
+
+class LowerArm(commands2.Command):
+    """The team's existing commands2 command, unchanged."""
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm = arm  # (commands2.Command sets itself up in __new__)
+        self.addRequirements(arm)
+
+    def initialize(self) -> None:
+        self.arm.motor.set(-ARM_SPEED)
+
+    def isFinished(self) -> bool:
+        return self.arm.angle <= ARM_DOWN
+
+    def end(self, interrupted: bool) -> None:
+        self.arm.stop()
+
+
+class Robot(IvyRobot):
+    # robotInit (not __init__) is where the scheduler exists: it lives in the robot loop's thread.
     def robotInit(self) -> None:
-        self.drivetrain = Drivetrain()
+        sched = self.scheduler
+        self.drivetrain = Drivetrain().register(sched)
         self.arm = Arm()
-        self.gamepad = Gamepad.from_xbox_controller(wpilib.XboxController(0), deadband=0.05)
-        self.sched = SyncScheduler(clock=FPGAClock())
+        self.xbox = wpilib.XboxController(0)
+        self.gamepad = Gamepad.from_xbox_controller(self.xbox, deadband=0.05)
         self.commands = self._make_commands()
         self.arm_sim = EncoderSim(self.arm.encoder) if self.isSimulation() else None
 
-        sched, pad, cmds = self.sched, self.gamepad, self.commands
-        sched.set_default(self.drivetrain, cmds["drive"])
+        cmds, pad = self.commands, self.gamepad
+        self.drivetrain.set_default(cmds["drive"])
         sched.set_default(self.arm, cmds["hold arm"])
         sched.bind(pad.a).rise(cmds["raise arm"])
         sched.bind(pad.b).rise(cmds["lower arm"])
-        sched.bind(pad.right_bumper).rise_to_fall(cmds["creep"])
         sched.bind(pad.y).toggle_rise(cmds["spin"])
+        self.autonomous_mode.rise_to_fall(cmds["autonomous"])
+        # commands2's trigger, as the team had it; the command behind it is now ivy_async's.
+        self.commands2_controller = CommandXboxController(0)
+        self.commands2_controller.rightBumper().whileTrue(as_commands2(cmds["creep"], sched))
 
     def _make_commands(self) -> dict[str, Command]:
         drivetrain, arm, pad = self.drivetrain, self.arm, self.gamepad
@@ -133,11 +162,6 @@ class Robot(wpilib.TimedRobot):
             arm.motor.set(ARM_SPEED)
             await ctx.wait_until(lambda: arm.angle >= ARM_UP)
 
-        @command(requires=arm, on_end=stop_arm)
-        async def lower_arm(ctx: Context) -> None:
-            arm.motor.set(-ARM_SPEED)
-            await ctx.wait_until(lambda: arm.angle <= ARM_DOWN)
-
         @command(requires=(drivetrain, arm), on_end=stop_drivetrain)
         async def autonomous(ctx: Context) -> None:
             drivetrain.arcade(0.5, 0.0)
@@ -151,29 +175,15 @@ class Robot(wpilib.TimedRobot):
             "spin": spin,
             "hold arm": hold_arm.named("hold arm"),
             "raise arm": raise_arm.named("raise arm"),
-            "lower arm": lower_arm.named("lower arm"),
+            "lower arm": from_commands2(LowerArm(arm)),
             "autonomous": autonomous,
         }
 
     def robotPeriodic(self) -> None:
-        # Read sensors -> tick -> (telemetry). A disabled robot ignores the driver.
-        if self.isEnabled():
-            self.gamepad.poll()
-        else:
-            self.gamepad.release_all()
-        self.sched.tick()
-        wpilib.SmartDashboard.putNumber("arm angle", self.arm.angle)
+        # 1. read: the gamepad, before the tick (which runs after this method, every loop).
+        self.gamepad.poll()
 
-    def autonomousInit(self) -> None:
-        self.sched.schedule(self.commands["autonomous"])
-
-    def teleopInit(self) -> None:
-        self.sched.cancel(self.commands["autonomous"])
-
-    def disabledInit(self) -> None:
-        self.sched.cancel_all()
-
-    # Everything happens in robotPeriodic; these only keep WPILib from asking to override them.
+    # IvyRobot ticks the commands; these only keep WPILib from asking to override them.
     def disabledPeriodic(self) -> None:
         pass
 
@@ -188,12 +198,3 @@ class Robot(wpilib.TimedRobot):
         if self.arm_sim is not None:
             step = self.arm.motor.get() * ARM_DEGREES_PER_SECOND_AT_FULL * self.getPeriod()
             self.arm_sim.setDistance(self.arm.angle + step)
-
-    def startCompetition(self) -> None:
-        try:
-            super().startCompetition()
-        finally:
-            # The loop is over: end every command (their end hooks stop the motors).
-            sched = getattr(self, "sched", None)
-            if sched is not None:
-                sched.close()

@@ -1,17 +1,18 @@
-"""examples/robotpy_robot.py in RobotPy's simulation: a TimedRobot ticking ivy_async (sync bridge).
+"""examples/robotpy_robot.py in RobotPy's simulation: an IvyRobot, half ivy_async, half commands2.
 
 The robot runs ``startCompetition()`` in its own thread while simulated time is paused; the test
 steps time with ``stepTiming`` (which waits for the robot loop), sets the driver station and the
 Xbox controller through WPILib's sim API, and reads the motor outputs back through ``PWMSim``.
+The last test runs pyfrc's built-in robot tests on the example, the way a team would
+(``python -m robotpy --main robotpy_robot.py test`` in ``examples/``), in a child process.
 Skipped only when RobotPy is not installed (``pip install 'ivy-async[robotpy]'``).
-
-One robot per process: WPILib's simulated HAL does not start a second robot program after the
-first one ended, so the whole match (disabled, autonomous, teleop, disabled) is one test.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import os
+import subprocess
 import sys
 import threading
 from collections.abc import Iterator
@@ -22,11 +23,13 @@ from typing import Any
 import pytest
 
 wpilib = pytest.importorskip("wpilib")
+commands2 = pytest.importorskip("commands2")
 from wpilib.simulation import (  # noqa: E402
     DriverStationSim,
     PWMSim,
     XboxControllerSim,
     pauseTiming,
+    restartTiming,
     resumeTiming,
     stepTiming,
 )
@@ -75,7 +78,9 @@ class Match:
 def match(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Match]:
     monkeypatch.chdir(tmp_path)  # NetworkTables writes its persistent file here
     example = _load_example()
+    commands2.CommandScheduler.resetInstance()  # the example's commands2 parts register there
     pauseTiming()
+    restartTiming()
     robot = example.Robot()
     failure: list[BaseException] = []
 
@@ -97,19 +102,24 @@ def match(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Match]:
         resumeTiming()
         DriverStationSim.setEnabled(False)
         DriverStationSim.notifyNewData()
+        commands2.CommandScheduler.resetInstance()
         sys.modules.pop("robotpy_robot", None)
     assert not thread.is_alive(), "the robot loop did not stop"
     assert failure == []
-    assert robot.sched.closed  # startCompetition closed the scheduler: every run ended
+    assert robot.scheduler.closed  # startCompetition closed the scheduler: every run ended
 
 
 @pytest.mark.timeout(120, method="thread")  # stepTiming blocks in C: only a thread can time it out
 def test_the_robot_plays_a_match_in_simulation(match: Match) -> None:
     robot = match.robot
-    sched = robot.sched
-    # Disabled: the defaults run, but nothing moves.
+    sched = robot.scheduler
+    # Disabled: nothing runs, not even the defaults, and nothing moves.
+    match.pad(AButton=True)
     match.run_for(0.1)
+    match.pad(AButton=False)
     assert (match.left.getSpeed(), match.right.getSpeed(), match.arm.getSpeed()) == (0, 0, 0)
+    assert sched.holder(robot.drivetrain) is None
+    assert sched.holder(robot.arm) is None
 
     # Autonomous: drive forward for a second, then raise the arm.
     match.mode(enabled=True, autonomous=True)
@@ -123,19 +133,25 @@ def test_the_robot_plays_a_match_in_simulation(match: Match) -> None:
     assert match.arm_angle >= 90.0
     assert not sched.is_scheduled(robot.commands["autonomous"])
 
-    # Teleop: lower the arm with B, then the drivetrain's default drives with the sticks.
+    # Teleop: lower the arm with B (a commands2 command run by ivy_async), then the drivetrain's
+    # default drives with the sticks.
     match.mode(enabled=True)
+    assert not sched.is_scheduled(robot.commands["autonomous"])  # ended with autonomous
     match.pad(BButton=True)
     match.run_for(0.06)
     match.pad(BButton=False)
+    assert sched.is_scheduled(robot.commands["lower arm"])
+    assert match.arm.getSpeed() == pytest.approx(-0.6, abs=0.01)
     match.run_for(1.2)
     assert match.arm_angle <= 0.0
+    assert not sched.is_scheduled(robot.commands["lower arm"])
     match.pad(LeftY=-1.0)  # stick forward
     match.run_for(0.1)
     assert match.left.getSpeed() == pytest.approx(1.0, abs=0.01)
     assert match.right.getSpeed() == pytest.approx(-1.0, abs=0.01)  # the right side is inverted
 
-    # The right bumper creeps while held: the default is displaced, then comes back.
+    # The right bumper creeps while held (commands2's trigger scheduling an ivy_async command):
+    # the default is displaced, then comes back.
     match.pad(RightBumperButton=True)
     match.run_for(0.1)
     assert match.left.getSpeed() == pytest.approx(0.5, abs=0.01)
@@ -168,7 +184,30 @@ def test_the_robot_plays_a_match_in_simulation(match: Match) -> None:
     match.run_for(0.06)
     assert not sched.is_scheduled(robot.commands["spin"])
 
-    # Disabling ends everything that runs.
+    # Disabling ends everything that runs (the drive default with the stick still forward).
+    match.pad(LeftY=-1.0)
+    match.run_for(0.1)
+    assert match.left.getSpeed() == pytest.approx(1.0, abs=0.01)
     match.mode(enabled=False)
     match.run_for(0.1)
     assert match.left.getSpeed() == 0.0
+    assert sched.holder(robot.drivetrain) is None
+
+
+@pytest.mark.timeout(600, method="thread")
+def test_the_example_passes_pyfrcs_built_in_robot_tests() -> None:
+    pytest.importorskip("pyfrc")
+    # What a team types in its robot project; pyfrc runs each test in a robot process of its own.
+    argv = [sys.executable, "-m", "robotpy", "--main", "robotpy_robot.py", "test"]
+    result = subprocess.run(
+        [*argv, "--", "-q", "-p", "no:cacheprovider"],
+        cwd=EXAMPLE.parent,
+        env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"},
+        capture_output=True,
+        text=True,
+        timeout=540,
+        check=False,
+    )
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert "4 passed" in output, output

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
-from typing import ClassVar
+from typing import Any, ClassVar
 
 try:
     import commands2
@@ -48,7 +48,7 @@ from ._command import Command
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import IvyError, IvyTypeError
 from ._run import Run
-from ._validate import check_command, check_enum, check_priority
+from ._validate import check_command
 from .sync import SyncScheduler
 
 __all__ = (
@@ -138,48 +138,57 @@ def from_commands2(
     if priority is None:
         incoming = cmd.getInterruptionBehavior() is commands2.InterruptionBehavior.kCancelIncoming
         priority = 1 if incoming else 0
-    where = f"from_commands2({name})"
-    check_priority(priority, where)
-    check_enum(interrupted, InterruptedBehavior, where, "interrupted")
-    check_enum(blocked, BlockedBehavior, where, "blocked")
-    check_enum(conflict, ConflictBehavior, where, "conflict")
-
-    def initialize() -> None:
-        if cmd in _ACTIVE:
-            raise IvyError(
-                f"{name}: this commands2 command is already running in another ivy_async run; a "
-                "commands2 command object keeps its own state, so wrap a second instance"
-            )
-        if commands2.CommandScheduler.getInstance().isScheduled(cmd):
-            raise IvyError(
-                f"{name}: this commands2 command is scheduled on commands2's CommandScheduler; "
-                "run it in one scheduler at a time"
-            )
-        _ACTIVE.add(cmd)
-        cmd.initialize()  # type: ignore[no-untyped-call]  # commands2 leaves it unannotated
-
-    def end(condition: EndCondition) -> None:
-        if condition is EndCondition.SUSPENDED:
-            return
-        _ACTIVE.discard(cmd)
-        cmd.end(condition is not EndCondition.NATURALLY)
-
-    wrapped = (
-        Command.build()
-        .set_start(initialize)
-        .set_execute(cmd.execute)
-        .set_done(cmd.isFinished)
-        .set_end(end)
-        .requiring(*cmd.getRequirements())
-        .set_priority(priority)
-        .set_interrupted_behavior(interrupted)
-        .set_blocked_behavior(blocked)
-        .set_conflict_behavior(conflict)
-        .named(name)
+    wrapped = _FromCommands2(
+        cmd,
+        name=name,
+        requires=tuple(cmd.getRequirements()),
+        priority=priority,
+        interrupted=interrupted,
+        blocked=blocked,
+        conflict=conflict,
     )
     if cmd.runsWhenDisabled():
         _IGNORING_DISABLE.add(wrapped)
     return wrapped
+
+
+class _FromCommands2(Command):
+    """The class API does the work: each run gets its own shallow copy, so ``_owns`` is per run
+    (a run refused at its start must not end the commands2 command another run is driving)."""
+
+    def __init__(self, cmd: commands2.Command, **options: Any) -> None:
+        super().__init__(**options)
+        self.commands2_command = cmd
+        self._owns = False
+
+    def start(self) -> None:
+        cmd = self.commands2_command
+        if cmd in _ACTIVE:
+            raise IvyError(
+                f"{self.name}: this commands2 command is already running in another ivy_async "
+                "run; a commands2 command object keeps its own state, so wrap a second instance"
+            )
+        if commands2.CommandScheduler.getInstance().isScheduled(cmd):
+            raise IvyError(
+                f"{self.name}: this commands2 command is scheduled on commands2's "
+                "CommandScheduler; run it in one scheduler at a time"
+            )
+        _ACTIVE.add(cmd)
+        self._owns = True
+        cmd.initialize()  # type: ignore[no-untyped-call]  # commands2 leaves it unannotated
+
+    def execute(self) -> None:
+        self.commands2_command.execute()  # type: ignore[no-untyped-call]
+
+    def done(self) -> bool:
+        return bool(self.commands2_command.isFinished())
+
+    def end(self, condition: EndCondition) -> None:
+        if condition is EndCondition.SUSPENDED or not self._owns:
+            return
+        self._owns = False
+        _ACTIVE.discard(self.commands2_command)
+        self.commands2_command.end(condition is not EndCondition.NATURALLY)
 
 
 # -- ivy_async commands under commands2 -----------------------------------------------------------

@@ -1,0 +1,296 @@
+"""IvyRobot in WPILib's simulation: the scheduler's life, the tick's place in the loop, the modes.
+
+Each test runs a small robot's ``startCompetition()`` in a thread of its own while simulated time
+is paused, and steps time with ``stepTiming`` (which returns once the robot loop has caught up),
+so every loop is deterministic. The driver station is set through ``DriverStationSim``.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import pytest
+
+pytest.importorskip("commands2")
+import commands2
+from wpilib.simulation import (
+    DriverStationSim,
+    pauseTiming,
+    restartTiming,
+    resumeTiming,
+    stepTiming,
+)
+
+from ivy_async import (
+    Command,
+    Context,
+    EndCondition,
+    InterruptedBehavior,
+    IvyError,
+    Run,
+    RunState,
+    Subsystem,
+    command,
+)
+from ivy_async.robotpy import IvyRobot, ignoring_disable
+
+pytestmark = pytest.mark.timeout(120, method="thread")  # stepTiming blocks in C
+
+
+def set_mode(*, enabled: bool, autonomous: bool = False) -> None:
+    DriverStationSim.setAutonomous(autonomous)
+    DriverStationSim.setEnabled(enabled)
+    DriverStationSim.notifyNewData()
+
+
+def loops(n: int = 1) -> None:
+    for _ in range(n):
+        stepTiming(0.02)
+
+
+@contextmanager
+def running(robot_class: type[IvyRobot]) -> Iterator[IvyRobot]:
+    """Start ``robot_class`` disabled; after the block, end the match and check it stopped."""
+    commands2.CommandScheduler.resetInstance()
+    set_mode(enabled=False)
+    pauseTiming()
+    restartTiming()
+    robot = robot_class()
+    failure: list[BaseException] = []
+
+    def competition() -> None:
+        try:
+            robot.startCompetition()
+        except BaseException as exc:  # pragma: no cover - reported by the assertion below
+            failure.append(exc)
+
+    thread = threading.Thread(target=competition, name="robot loop", daemon=True)
+    thread.start()
+    loops(1)  # robotInit and the first loop
+    try:
+        yield robot
+    finally:
+        robot.endCompetition()
+        stepTiming(0.04)
+        thread.join(timeout=10)
+        resumeTiming()
+        set_mode(enabled=False)
+        commands2.CommandScheduler.resetInstance()
+    assert not thread.is_alive(), "the robot loop did not stop"
+    assert failure == []
+    assert robot.scheduler.closed
+
+
+def forever(name: str, log: list[object], requires: object = (), **options: object) -> Command:
+    async def body(ctx: Context) -> None:
+        log.append(f"{name} start")
+        while True:
+            await ctx.tick()
+
+    return Command(
+        body,
+        name=name,
+        requires=requires,
+        on_end=lambda condition: log.append((name, condition)),
+        **options,  # type: ignore[arg-type]
+    )
+
+
+def robot_with(setup: Callable[[IvyRobot], None]) -> type[IvyRobot]:
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            setup(self)
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+        def autonomousPeriodic(self) -> None:
+            pass
+
+        def teleopPeriodic(self) -> None:
+            pass
+
+    return Robot
+
+
+def test_the_scheduler_exists_once_the_robot_loop_starts() -> None:
+    # (A TimedRobot that is made but never run lingers and stalls stepTiming: so this one runs.)
+    errors: list[IvyError] = []
+
+    class Robot(IvyRobot):
+        def __init__(self) -> None:
+            super().__init__()
+            try:
+                self.scheduler  # noqa: B018
+            except IvyError as exc:
+                errors.append(exc)
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot:
+        assert not robot.scheduler.closed
+    assert len(errors) == 1
+    assert str(errors[0]).startswith("IvyRobot.scheduler exists once the robot loop starts")
+
+
+def test_disabling_ends_every_run_with_its_hooks() -> None:
+    log: list[object] = []
+    arm = "arm"
+    holder = forever("holder", log, arm, interrupted=InterruptedBehavior.SUSPEND)
+    top = forever("top", log, arm, priority=1)
+    queued = forever("queued", log, "intake")
+
+    runs: list[Run] = []
+
+    class Robot(IvyRobot):
+        def teleopInit(self) -> None:  # in the robot loop's thread, where the scheduler lives
+            if not runs:  # the first teleop only
+                runs.extend(self.scheduler.schedule(cmd) for cmd in (holder, top, queued))
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+        def teleopPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot:
+        set_mode(enabled=True)
+        loops(1)
+        sched = robot.scheduler
+        assert [run.state for run in runs] == [
+            RunState.SUSPENDED,
+            RunState.RUNNING,
+            RunState.RUNNING,
+        ]
+        set_mode(enabled=False)
+        loops(1)
+        assert [run.state for run in runs] == [RunState.INTERRUPTED] * 3
+        assert {entry for entry in log if isinstance(entry, tuple)} == {
+            ("holder", EndCondition.SUSPENDED),
+            ("holder", EndCondition.INTERRUPTED),
+            ("top", EndCondition.INTERRUPTED),
+            ("queued", EndCondition.INTERRUPTED),
+        }
+        set_mode(enabled=True)
+        loops(2)
+        assert sched.holder(arm) is None  # nothing resumes on enabling
+
+
+def test_while_disabled_only_commands_ignoring_disable_run() -> None:
+    log: list[object] = []
+    drivetrain = Subsystem(name="drivetrain")
+    pressed = {"start": False}
+    reset = ignoring_disable(forever("reset", log, "odometry"))
+    shoot = forever("shoot", log, "shooter")
+
+    def setup(robot: IvyRobot) -> None:
+        drivetrain.register(robot.scheduler)
+        drivetrain.set_default(forever("drive", log, drivetrain))
+        robot.scheduler.bind(lambda: pressed["start"]).rise(reset).rise(shoot)
+
+    with running(robot_with(setup)) as robot:
+        loops(3)
+        pressed["start"] = True
+        loops(3)
+        # The default and shoot were ended before they began: no start, no hooks.
+        assert log == ["reset start"]
+        assert robot.scheduler.is_scheduled(reset)
+        assert robot.scheduler.holder(drivetrain) is None
+        set_mode(enabled=True)
+        loops(1)
+        assert robot.scheduler.holder(drivetrain) is not None  # the default, once enabled
+        assert log[-1] == "drive start"
+
+
+def test_autonomous_mode_runs_a_routine_for_the_length_of_autonomous() -> None:
+    log: list[object] = []
+    auto = forever("auto", log, "drivetrain")
+
+    def setup(robot: IvyRobot) -> None:
+        robot.autonomous_mode.rise_to_fall(auto)
+
+    with running(robot_with(setup)) as robot:
+        loops(2)
+        assert not robot.scheduler.is_scheduled(auto)
+        set_mode(enabled=True, autonomous=True)
+        loops(1)
+        assert log == ["auto start"]
+        set_mode(enabled=True, autonomous=False)  # teleop
+        loops(1)
+        assert log == ["auto start", ("auto", EndCondition.INTERRUPTED)]
+        assert robot.autonomous_mode is robot.autonomous_mode  # one binding, however often read
+
+
+def test_each_loop_runs_robot_periodic_then_commands2_then_the_ivy_tick() -> None:
+    order: list[str] = []
+
+    class Commands2Arm(commands2.Subsystem):
+        def periodic(self) -> None:
+            order.append("commands2 periodic")
+
+    class IvyArm(Subsystem):
+        def periodic(self) -> None:
+            order.append("ivy periodic")
+
+    @command
+    async def each_tick(ctx: Context) -> None:
+        while True:
+            order.append("ivy command")
+            await ctx.tick()
+
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            self.arms = (Commands2Arm(), IvyArm().register(self.scheduler))
+            self.scheduler.schedule(ignoring_disable(each_tick))
+            order.clear()
+
+        def robotPeriodic(self) -> None:
+            order.append("robotPeriodic")
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot):
+        order.clear()
+        loops(3)
+    # The tick runs 5 ms after robotPeriodic, so a 20 ms step may end between the two: look at
+    # whole loops, each starting at robotPeriodic.
+    one_loop = ["robotPeriodic", "commands2 periodic", "ivy periodic", "ivy command"]
+    first = order.index("robotPeriodic")
+    assert order[first : first + 8] == one_loop * 2
+
+
+def test_uses_commands2_false_leaves_commands2_alone() -> None:
+    calls: list[str] = []
+
+    class Commands2Arm(commands2.Subsystem):
+        def periodic(self) -> None:
+            calls.append("commands2 periodic")
+
+    class Robot(IvyRobot):
+        uses_commands2 = False
+
+        def robotInit(self) -> None:
+            self.arm = Commands2Arm()
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot):
+        loops(3)
+    assert calls == []
+
+
+def test_closing_at_the_end_of_the_match_ends_every_run() -> None:
+    log: list[object] = []
+    keeps = ignoring_disable(forever("keeps", log, "lights"))
+
+    def setup(robot: IvyRobot) -> None:
+        robot.scheduler.schedule(keeps)
+
+    with running(robot_with(setup)):
+        loops(2)
+    assert log == ["keeps start", ("keeps", EndCondition.INTERRUPTED)]

@@ -379,6 +379,25 @@ def _rows(cfg: Config) -> Iterator[Row]:
                 target="report the ratio",
             )
 
+    # RobotPy interop: a commands2 command wrapped by from_commands2, ticked the way IvyRobot
+    # ticks it, against the same command in commands2's own scheduler.
+    if c2:
+        from .bench_robotpy import measure as robotpy_measure
+
+        for commands in (1, 10) if not cfg.smoke else (1,):
+            wrap = robotpy_measure(commands, ticks * 5, rounds)
+            yield Row(
+                group="robotpy interop",
+                name=f"from_commands2: {commands} wrapped, SyncScheduler.tick()",
+                backend="asyncio",
+                value=wrap.ivy_us,
+                unit="µs/tick",
+                peer="commands2 run()",
+                peer_value=wrap.commands2_us,
+                target="report the ratio",
+                note=f"the same under await sched.tick(): {wrap.ivy_async_us:.2f} µs",
+            )
+
 
 def run_suite(cfg: Config, progress: Callable[[str], None] | None = None) -> list[Row]:
     """Measure every row; ``progress`` is told about each as it is done.

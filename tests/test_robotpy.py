@@ -398,3 +398,11 @@ def test_as_commands2_rejects_bad_input(
 ) -> None:
     with pytest.raises(TypeError, match=message):
         call(sync)
+
+
+def test_the_benchmark_row_measures_both_sides() -> None:
+    from benchmarks.bench_robotpy import measure
+
+    cost = measure(commands=2, ticks=5, rounds=1)  # each sample checks every execute happened
+    assert cost.commands == 2
+    assert min(cost.ivy_us, cost.commands2_us, cost.ivy_async_us) > 0

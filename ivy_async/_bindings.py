@@ -410,7 +410,15 @@ class Wiring:
     the default of every requirement that nobody holds and no waiter wants.
     """
 
-    __slots__ = ("_bindings", "_defaults", "_round", "_sched", "after_defaults", "before_bindings")
+    __slots__ = (
+        "_bindings",
+        "_defaults",
+        "_round",
+        "_sched",
+        "after_defaults",
+        "before_bindings",
+        "defaults_paused",
+    )
 
     def __init__(self, sched: Scheduler) -> None:
         self._sched = sched
@@ -418,8 +426,10 @@ class Wiring:
         self._defaults: dict[Hashable, Command] = {}
         self._round = 0
         # Extension points, in call order: subsystems' periodic() reads sensors before any binding
-        # is polled; a robot's mode gate sees what the bindings and defaults just scheduled.
+        # is polled; a disabled robot schedules no defaults (rather than ending one every tick);
+        # its mode gate then sees what the bindings just scheduled.
         self.before_bindings: list[Callable[[], None]] = []
+        self.defaults_paused: Callable[[], bool] = _never
         self.after_defaults: list[Callable[[], None]] = []
 
     # -- registration ----------------------------------------------------------------------------
@@ -486,7 +496,7 @@ class Wiring:
             for binding in list(self._bindings):
                 if not binding._removed:
                     binding._poll()
-        if self._defaults:
+        if self._defaults and not self.defaults_paused():
             sched = self._sched
             arbiter = sched._arbiter
             owner = arbiter.owner
@@ -508,6 +518,10 @@ class Wiring:
         )
         if self._sched._propagate:
             self._sched._failures.append(exc)
+
+
+def _never() -> bool:
+    return False
 
 
 _WIRINGS: weakref.WeakKeyDictionary[Scheduler, Wiring] = weakref.WeakKeyDictionary()

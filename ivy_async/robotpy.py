@@ -377,7 +377,9 @@ class IvyRobot(wpilib.TimedRobot):
 
     def startCompetition(self) -> None:
         self._ivy_scheduler = SyncScheduler(**self._ivy_options)  # type: ignore[arg-type]
-        wiring(self._ivy_scheduler.scheduler).after_defaults.append(self._disabled_gate)
+        wired = wiring(self._ivy_scheduler.scheduler)
+        wired.defaults_paused = self.isDisabled
+        wired.after_defaults.append(self._disabled_gate)
         try:
             super().startCompetition()
         finally:

@@ -108,6 +108,7 @@ nav:
       - Compositions and utilities: api/compositions.md
       - The scheduler and clocks: api/scheduler.md
       - Synchronous loops: api/sync.md
+      - RobotPy and subsystems: api/robotpy.md
       - Bindings and gamepads: api/bindings.md
       - Events, traces, live view: api/observability.md
       - Dashboards and data logs: api/nt.md

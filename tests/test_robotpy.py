@@ -406,3 +406,15 @@ def test_the_benchmark_row_measures_both_sides() -> None:
     cost = measure(commands=2, ticks=5, rounds=1)  # each sample checks every execute happened
     assert cost.commands == 2
     assert min(cost.ivy_us, cost.commands2_us, cost.ivy_async_us) > 0
+
+
+def test_every_public_name_of_the_module_is_in_the_api_reference() -> None:
+    import re
+    from pathlib import Path
+
+    import ivy_async.robotpy
+
+    page = Path(__file__).resolve().parent.parent / "docs" / "api" / "robotpy.md"
+    directives = set(re.findall(r"^:::\s+(\S+)", page.read_text(encoding="utf-8"), re.M))
+    assert {f"ivy_async.robotpy.{name}" for name in ivy_async.robotpy.__all__} <= directives
+    assert "ivy_async.Subsystem" in directives

@@ -74,6 +74,10 @@ class Arm(commands2.Subsystem):
         self.encoder = wpilib.Encoder(0, 1)
 
     @property
+    def name(self) -> str:  # ivy_async's events, snapshots and traces label a requirement by it
+        return self.getName()
+
+    @property
     def angle(self) -> float:
         return self.encoder.getDistance()
 

@@ -11,6 +11,7 @@ import logging
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import anyio
 import pytest
 
 pytest.importorskip("commands2")
@@ -418,3 +419,29 @@ def test_every_public_name_of_the_module_is_in_the_api_reference() -> None:
     directives = set(re.findall(r"^:::\s+(\S+)", page.read_text(encoding="utf-8"), re.M))
     assert {f"ivy_async.robotpy.{name}" for name in ivy_async.robotpy.__all__} <= directives
     assert "ivy_async.Subsystem" in directives
+
+
+@pytest.mark.anyio
+async def test_a_command_commands2_is_running_cannot_start_under_ivy_too(
+    sched: Scheduler, caplog: pytest.LogCaptureFixture
+) -> None:
+    recorder = Recorder()
+    commands2.CommandScheduler.getInstance().schedule(recorder)
+    run = sched.schedule(from_commands2(recorder))
+    with caplog.at_level(logging.CRITICAL, logger="ivy_async"):
+        await sched.settle()
+    assert run.state is RunState.FAILED
+    assert "scheduled on commands2's CommandScheduler" in str(run.exception)
+    assert recorder.log == ["initialize"]  # commands2's own start, and no end from ivy_async
+
+
+@pytest.mark.anyio
+async def test_the_fpga_clock_reads_wpilibs_timer_and_sleeps_on_it() -> None:
+    import wpilib
+
+    from ivy_async.robotpy import FPGAClock
+
+    clock = FPGAClock()
+    assert clock.now() == pytest.approx(wpilib.Timer.getFPGATimestamp(), abs=0.5)
+    with anyio.fail_after(5):
+        await clock.sleep_until(clock.now() - 1.0)  # a deadline already past: no wait

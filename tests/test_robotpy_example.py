@@ -3,7 +3,8 @@
 The robot runs ``startCompetition()`` in its own thread while simulated time is paused; the test
 steps time with ``stepTiming`` (which waits for the robot loop), sets the driver station and the
 Xbox controller through WPILib's sim API, and reads the motor outputs back through ``PWMSim``.
-The last test runs pyfrc's built-in robot tests on the example, the way a team would
+The example robot runs once per process (its motor controllers keep their channels), so the match
+is one test. The last test runs pyfrc's built-in robot tests on the example, the way a team would
 (``python -m robotpy --main robotpy_robot.py test`` in ``examples/``), in a child process.
 Skipped only when RobotPy is not installed (``pip install 'ivy-async[robotpy]'``).
 """
@@ -21,6 +22,8 @@ from types import ModuleType
 from typing import Any
 
 import pytest
+
+from ivy_async.events import requirement_label
 
 wpilib = pytest.importorskip("wpilib")
 commands2 = pytest.importorskip("commands2")
@@ -113,6 +116,8 @@ def match(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Match]:
 def test_the_robot_plays_a_match_in_simulation(match: Match) -> None:
     robot = match.robot
     sched = robot.scheduler
+    # The commands2 arm is labelled by its registered name (it has a `name` property for that).
+    assert requirement_label(robot.arm) == "arm"
     # Disabled: nothing runs, not even the defaults, and nothing moves.
     match.pad(AButton=True)
     match.run_for(0.1)

@@ -294,3 +294,45 @@ def test_closing_at_the_end_of_the_match_ends_every_run() -> None:
     with running(robot_with(setup)):
         loops(2)
     assert log == ["keeps start", ("keeps", EndCondition.INTERRUPTED)]
+
+
+def test_a_command_scheduled_by_robot_code_while_disabled_ends_at_the_next_tick() -> None:
+    log: list[object] = []
+    lights = forever("lights", log, "lights")
+    runs: list[Run] = []
+
+    class Robot(IvyRobot):
+        def disabledInit(self) -> None:  # runs before this loop's tick
+            runs.append(self.scheduler.schedule(lights))
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot):
+        loops(2)
+    assert runs[0].state is RunState.INTERRUPTED
+    assert log[:2] == ["lights start", ("lights", EndCondition.INTERRUPTED)]
+
+
+def test_teleop_and_disabled_mode_bindings_follow_the_driver_station() -> None:
+    log: list[object] = []
+    driver_feedback = forever("rumble", log, "rumble")
+    park_leds = ignoring_disable(forever("leds", log, "leds"))
+
+    def setup(robot: IvyRobot) -> None:
+        robot.teleop_mode.rise_to_fall(driver_feedback)
+        robot.disabled_mode.rise_to_fall(park_leds)
+        robot.test_mode.rise(forever("never", log))
+
+    with running(robot_with(setup)) as robot:
+        loops(1)
+        assert robot.scheduler.is_scheduled(park_leds)
+        set_mode(enabled=True)
+        loops(1)
+        assert robot.scheduler.is_scheduled(driver_feedback)
+        assert not robot.scheduler.is_scheduled(park_leds)
+        set_mode(enabled=False)
+        loops(1)
+        assert not robot.scheduler.is_scheduled(driver_feedback)
+        assert robot.scheduler.is_scheduled(park_leds)
+    assert "never start" not in log

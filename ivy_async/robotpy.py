@@ -20,8 +20,9 @@ Three pieces, each usable alone (install with ``pip install 'ivy-async[robotpy]'
   ``TimedCommandRobot``), ends every run when the robot is disabled and keeps commands from
   running while it stays disabled, except those marked with :func:`ignoring_disable`.
 
-Everything here runs in the robot loop's thread, through the sync bridge: command bodies stay
-``async def``, and commands2 code is called from the tick like any built command's functions.
+Under :class:`IvyRobot` everything runs in the robot loop's thread, through the sync bridge:
+command bodies stay ``async def``, and commands2 code is called from the tick like any built
+command's functions.
 """
 
 from __future__ import annotations
@@ -70,8 +71,8 @@ def ignoring_disable(cmd: Command) -> Command:
     """A copy of ``cmd`` that keeps running while the robot is disabled (commands2's
     ``ignoringDisable(True)``).
 
-    :class:`IvyRobot` ends every other run when the robot is disabled, and ends the others the
-    robot schedules while it stays disabled before they begin::
+    :class:`IvyRobot` ends every other run when the robot is disabled, and keeps the others from
+    running while it stays disabled::
 
         reset_pose = ignoring_disable(instant(drivetrain.reset_odometry).named("reset pose"))
         self.scheduler.bind(pad.start).rise(reset_pose)     # works while disabled too

@@ -318,7 +318,10 @@ class _Source(Binding):
     def _compute(self) -> bool:
         try:
             value = bool(self._pred())
-        except Exception as exc:
+        except BaseException as exc:
+            if not isinstance(exc, Exception):
+                self._wiring._stop(exc)  # Ctrl+C in a predicate stops the program
+                return False
             if not self._failing:
                 self._failing = True
                 self._wiring._report(self, exc)
@@ -487,6 +490,10 @@ class Wiring:
             for requirement, cmd in list(self._defaults.items()):
                 if requirement not in owner and not arbiter.is_wanted(requirement):
                     sched.schedule(cmd)
+
+    def _stop(self, exc: BaseException) -> None:
+        """A predicate raised ``exc`` (Ctrl+C, say): the scheduler stops the program."""
+        self._sched._abort(exc)
 
     def _report(self, binding: Binding, exc: BaseException) -> None:
         where = getattr(binding, "_bound_at", "?")

@@ -394,7 +394,11 @@ class Group:
             return
         try:
             activation = self.children[i]._activate(run)
-        except Exception as exc:
+        except BaseException as exc:
+            if isinstance(exc, anyio.get_cancelled_exc_class()):
+                raise
+            if not isinstance(exc, Exception):
+                sched._abort(exc)
             self.status[i], self.errors[i] = _FAILED, exc
             self._over(strand)
             return
@@ -410,8 +414,10 @@ class Group:
                 await _watch(coro, strand)
             except anyio.get_cancelled_exc_class():
                 raise
-            except Exception as exc:
+            except BaseException as exc:  # KeyboardInterrupt too: the group fails with it
                 condition, error = EndCondition.ERROR, exc
+                if not isinstance(exc, Exception):
+                    sched._abort(exc, run)  # the group fails with it, then everything stops
             else:
                 condition = EndCondition.NATURALLY
         finally:

@@ -268,9 +268,13 @@ class EventBus:
     >>> unsubscribe()                                           # doctest: +SKIP
     """
 
-    __slots__ = ("_closed", "_delivering", "_streams", "_subscribers")
+    __slots__ = ("_closed", "_delivering", "_on_fatal", "_streams", "_subscribers")
 
-    def __init__(self) -> None:
+    def __init__(self, on_fatal: Callable[[BaseException], None] | None = None) -> None:
+        # Called with a KeyboardInterrupt (or other BaseException) a subscriber raised: the
+        # scheduler stops the program in order instead of the exception tearing through the
+        # decision that emitted the event.
+        self._on_fatal = on_fatal
         self._subscribers: list[tuple[Subscriber, tuple[type[Event], ...]]] = []
         self._streams: list[EventStream] = []
         self._closed = False
@@ -344,6 +348,11 @@ class EventBus:
                 logger.exception("event subscriber %r raised; unsubscribed", callback)
                 if entry in self._subscribers:
                     self._subscribers.remove(entry)
+            except BaseException as exc:  # Ctrl+C in a subscriber stops the program
+                on_fatal = self._on_fatal
+                if on_fatal is None:
+                    raise
+                on_fatal(exc)
 
     def close(self) -> None:
         """End every stream (after the events it holds); the scheduler calls this at shutdown."""

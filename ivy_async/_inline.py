@@ -65,7 +65,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
                 await _drive_program(ctx, activation)
         except anyio.get_cancelled_exc_class():
             raise
-        except Exception:
+        except BaseException:  # KeyboardInterrupt too: the child raised it, so it ends ERROR
             condition = EndCondition.ERROR
             raise
         else:

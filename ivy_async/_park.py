@@ -424,7 +424,7 @@ class Timers:
                 continue
             try:
                 ready = entry.pred()
-            except Exception as exc:
+            except BaseException as exc:  # KeyboardInterrupt too: it leaves the waiting body
                 entry.error = exc
                 ready = True
             if ready:

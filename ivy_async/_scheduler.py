@@ -144,7 +144,7 @@ class Scheduler:
         self._clock = clock
         self._hook_timeout = check_seconds(hook_timeout, "Scheduler", "hook_timeout")
         self._propagate = bool(propagate_failures)
-        self.events = EventBus()
+        self.events = EventBus(on_fatal=self._abort)
         """Subscribe to typed events: ``sched.events.subscribe(print)``."""
 
         self._arbiter = Arbiter()
@@ -175,6 +175,13 @@ class Scheduler:
         self._slowest: list[tuple[float, str]] = []
         self._cancelled_exc: type[BaseException] = BaseException
         self._pre_tick: list[Callable[[], None]] = []
+        # A KeyboardInterrupt, SystemExit or other BaseException raised in user code stops the
+        # program (see _abort): the first one, whether a host call has raised it yet, and how
+        # many host calls (tick, settle, the exit) are waiting to.
+        self._fatal: BaseException | None = None
+        self._fatal_delivered = False
+        self._host_calls = 0
+        self._last_time = 0.0
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -200,6 +207,7 @@ class Scheduler:
         tb: TracebackType | None,
     ) -> bool:
         assert self._tg is not None
+        self._host_calls += 1
         try:
             with anyio.CancelScope(shield=True):
                 await self._shutdown()
@@ -210,6 +218,13 @@ class Scheduler:
             await self._tg.__aexit__(None, None, None)
             if self._token is not None:
                 _current.reset(self._token)
+        fatal = self._fatal
+        if fatal is not None and not self._fatal_delivered:
+            # Raised in user code while the host was elsewhere (it was cancelled to get here, or
+            # it left the block normally): the exception leaves the block unchanged.
+            self._fatal_delivered = True
+            if exc is not fatal:
+                raise fatal
         if exc is None and self._failures:
             self._raise_failure()
         return False
@@ -219,7 +234,7 @@ class Scheduler:
         self._closing = True
         if self._loop_scope is not None:
             self._loop_scope.cancel()
-        self.cancel_all()
+        self._cancel_everything()
         while True:
             self._drain_jobs()
             if self._busy == 0:
@@ -243,7 +258,15 @@ class Scheduler:
     @property
     def time(self) -> float:
         """The scheduler's clock, in seconds."""
-        return self._clock.now()
+        try:
+            now = self._clock.now()
+        except BaseException as exc:
+            if isinstance(exc, (Exception, self._cancelled_exc)):
+                raise
+            self._abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
+            return self._last_time
+        self._last_time = now
+        return now
 
     @property
     def clock(self) -> Clock:
@@ -320,6 +343,9 @@ class Scheduler:
     def cancel_all(self) -> None:
         """End every live run at once; no waiter starts or resumes because of it."""
         self._check_open("cancel_all")
+        self._cancel_everything()
+
+    def _cancel_everything(self) -> None:
         runs = list(self._live.values())
         for run in runs:
             if run.state is RunState.QUEUED:
@@ -367,9 +393,15 @@ class Scheduler:
         up to their next await. Foreign awaits (a socket read) are not waited for.
         """
         self._check_open("settle")
-        self._serve_freed()
-        if not await self._quiet():
-            await anyio.lowlevel.checkpoint()
+        await self._raise_fatal()
+        self._host_calls += 1
+        try:
+            self._serve_freed()
+            if not await self._quiet():
+                await anyio.lowlevel.checkpoint()
+        finally:
+            self._host_calls -= 1
+        await self._raise_fatal()
         self._raise_failure()
 
     async def tick(self) -> None:
@@ -382,30 +414,40 @@ class Scheduler:
             )
         if self._ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
-        await self._tick()
+        await self._raise_fatal()
+        self._host_calls += 1
+        try:
+            await self._tick()
+        finally:
+            self._host_calls -= 1
+        await self._raise_fatal()
         self._raise_failure()
 
     # -- the tick --------------------------------------------------------------------------------
 
     async def _tick(self) -> None:
         self._ticking = True
-        tick_time = self._clock.now()
+        tick_time = self.time
         started = perf_counter()
         self._slowest.clear()
         try:
             for hook in self._pre_tick:  # steps 1-2: bindings, defaults
-                hook()
+                try:
+                    hook()
+                except BaseException as exc:
+                    if isinstance(exc, (Exception, self._cancelled_exc)):
+                        raise
+                    self._abort(exc)
             self._serve_freed()
             yielded = await self._quiet()  # start segments of runs started so far
             self._in_step = True
             try:
-                now = self._clock.now()
+                now = self.time
                 due: list[Run] = []
-                self._busy += (
-                    self._gate.release()
-                    + self._timers.release_due(now, due)
-                    + self._timers.poll_predicates()
-                )
+                # One count at a time: each release has already marked its strands counted.
+                self._busy += self._gate.release()
+                self._busy += self._timers.release_due(now, due)
+                self._busy += self._timers.poll_predicates()
                 self._step_programs(due)
                 yielded = await self._quiet() or yielded
             finally:
@@ -429,17 +471,22 @@ class Scheduler:
         assert self._loop_scope is not None
         period, clock = self._period, self._clock
         with self._loop_scope:
-            deadline = clock.now()
-            while True:
-                await self._tick()
-                if self._tick_last > period:
-                    self._report_overrun(period)
-                deadline += period
-                now = clock.now()
-                if now > deadline:
-                    # Keep the phase, skip the missed ticks: never run ticks back to back.
-                    deadline += math.ceil((now - deadline) / period) * period
-                await clock.sleep_until(deadline)
+            try:
+                deadline = clock.now()
+                while self._fatal is None:
+                    await self._tick()
+                    if self._tick_last > period:
+                        self._report_overrun(period)
+                    deadline += period
+                    now = clock.now()
+                    if now > deadline:
+                        # Keep the phase, skip the missed ticks: never run ticks back to back.
+                        deadline += math.ceil((now - deadline) / period) * period
+                    await clock.sleep_until(deadline)
+            except BaseException as exc:
+                if isinstance(exc, (Exception, self._cancelled_exc)):
+                    raise
+                self._abort(exc)  # a clock or user code in the tick raised it: stop the program
 
     def _report_overrun(self, period: float) -> None:
         self._overruns += 1
@@ -485,8 +532,8 @@ class Scheduler:
             started = perf_counter()
             try:
                 result = program.step()  # type: ignore[union-attr]
-            except Exception as exc:
-                self._fail(run, exc)
+            except BaseException as exc:
+                self._raised(run, exc)
                 continue
             finally:
                 elapsed = perf_counter() - started
@@ -525,10 +572,13 @@ class Scheduler:
 
     def _slice_done(self) -> None:
         self._busy -= 1
-        if not self._busy and self._quiet_events:
-            events, self._quiet_events = self._quiet_events, []
-            for event in events:
-                event.set()
+        if not self._busy:
+            if self._quiet_events:
+                events, self._quiet_events = self._quiet_events, []
+                for event in events:
+                    event.set()
+            if self._fatal is not None:
+                self._interrupt_host()
 
     # -- jobs ------------------------------------------------------------------------------------
 
@@ -553,6 +603,10 @@ class Scheduler:
                 self._serve_freed()
             except Exception:  # pragma: no cover - a bug in ivy_async itself
                 logger.exception("ivy_async internal error in %s", job)
+            except BaseException as exc:
+                if isinstance(exc, self._cancelled_exc):
+                    raise
+                self._abort(exc)
             finally:
                 self._slice_done()
 
@@ -578,7 +632,7 @@ class Scheduler:
         """``run`` gets its requirements: it begins or resumes once its predecessors stopped."""
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
-        run._since = self._clock.now()
+        run._since = self.time
         run._epoch += 1
         run.blocked_by = None
         epoch = run._epoch
@@ -593,7 +647,7 @@ class Scheduler:
 
     def _suspend(self, run: Run, by: Run | None) -> None:
         run.state = RunState.SUSPENDED
-        run._since = self._clock.now()
+        run._since = self.time
         run._epoch += 1
         run._paused = True
         self._freed.extend(self._arbiter.release(run, keep_draining=run._begun))
@@ -642,7 +696,7 @@ class Scheduler:
         if not prev.live:
             return
         run.state = state
-        run._since = self._clock.now()
+        run._since = self.time
         run._epoch += 1
         run._end_condition = condition
         if self._live.get(run.command) is run:
@@ -680,7 +734,7 @@ class Scheduler:
         if not from_task and run._scope is not None:
             run._scope.cancel()
 
-    def _fail(self, run: Run, exc: BaseException) -> None:
+    def _fail(self, run: Run, exc: BaseException, from_task: bool = True) -> None:
         if not run.state.live:
             self._report(run, "while ending", exc)
             return
@@ -696,7 +750,7 @@ class Scheduler:
                     origin=run.command.origin,
                 )
             )
-        self._end(run, RunState.FAILED, EndCondition.ERROR, from_task=True)
+        self._end(run, RunState.FAILED, EndCondition.ERROR, from_task=from_task)
 
     def _report(self, run: Run, what: str, exc: BaseException) -> None:
         logger.error(
@@ -707,18 +761,73 @@ class Scheduler:
             exc,
             run._scheduled_at,
             run.command.origin,
-            exc_info=exc,
+            exc_info=exc if isinstance(exc, Exception) else None,  # Ctrl+C needs no traceback
         )
         if what != "failed" and self.events:
             self.events.emit(HookFailed(self.time, run, what=what, exception=exc))
-        if self._propagate:
-            self._failures.append(exc)
+        if self._propagate and isinstance(exc, Exception):
+            self._failures.append(exc)  # a BaseException is raised as itself (see _abort)
 
     def _raise_failure(self) -> None:
         if self._failures:
             exc = self._failures[0]
             self._failures.clear()
             raise exc
+
+    # -- base exceptions: Ctrl+C stops the program -----------------------------------------------
+
+    def _raised(self, run: Run, exc: BaseException) -> None:
+        """User code of ``run`` raised ``exc``: that run fails; a BaseException stops everything."""
+        if isinstance(exc, self._cancelled_exc) and not isinstance(exc, Exception):
+            raise exc
+        self._fail(run, exc)
+        if not isinstance(exc, Exception):
+            self._abort(exc)
+
+    def _abort(self, exc: BaseException, run: Run | None = None) -> None:
+        """``exc`` (``KeyboardInterrupt``, ``SystemExit``...) was raised in user code: stop.
+
+        Not a command failure: the program is being stopped. Every started run gets its one
+        terminal end (INTERRUPTED; the raiser's own run has already failed with ``end(ERROR)``),
+        nothing starts or resumes, and then the same exception leaves ``tick()``, ``settle()`` or
+        the ``async with`` block. The work is a job, so the decision that was running when the
+        exception arrived finishes first and the bookkeeping stays whole. ``run`` is the raiser's
+        run when the raiser is not that run's own task (a group's child): it fails at once.
+        """
+        if run is not None and run.state.live:
+            self._fail(run, exc, from_task=False)
+        if self._fatal is not None:
+            return  # the first one is the one that leaves; the shutdown is already on its way
+        self._fatal = exc
+        logger.critical(
+            "%s raised in command code: stopping the scheduler (every run ends)",
+            type(exc).__name__,
+        )
+        self._enqueue(self._stop_everything)
+
+    def _stop_everything(self) -> None:
+        self._closing = True
+        if self._loop_scope is not None:
+            self._loop_scope.cancel()
+        self._cancel_everything()
+
+    def _interrupt_host(self) -> None:
+        """Every run has ended since the stop: interrupt the host unless a call will raise."""
+        if not self._fatal_delivered and self._host_calls == 0 and self._tg is not None:
+            self._tg.cancel_scope.cancel()  # the host's await ends; __aexit__ raises the exception
+
+    async def _raise_fatal(self) -> None:
+        fatal = self._fatal
+        if fatal is None:
+            return
+        if self._fatal_delivered:
+            raise SchedulerNotRunningError(
+                f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
+            ) from fatal
+        with anyio.CancelScope(shield=True):
+            await self._quiet()  # every run has ended, hooks included
+        self._fatal_delivered = True
+        raise fatal
 
     # -- jobs: what follows a decision -----------------------------------------------------------
 
@@ -734,8 +843,8 @@ class Scheduler:
             return  # its task has not run yet: it begins when it does, now that it may
         try:
             activation = run.command._activate(run)
-        except Exception as exc:
-            self._fail(run, exc)
+        except BaseException as exc:
+            self._raised(run, exc)
             return
         run._activation = activation
         if self.events:
@@ -755,8 +864,8 @@ class Scheduler:
         started = perf_counter()
         try:
             result = program.start()
-        except Exception as exc:
-            self._fail(run, exc)
+        except BaseException as exc:
+            self._raised(run, exc)
             return
         finally:
             elapsed = perf_counter() - started
@@ -791,8 +900,8 @@ class Scheduler:
             outer = exc
             if run.state.live:
                 self._end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
-        except Exception as exc:
-            self._fail(run, exc)
+        except BaseException as exc:
+            self._raised(run, exc)
         else:
             if run.state.live:
                 self._end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
@@ -910,8 +1019,12 @@ class Scheduler:
                 continue
             try:
                 result = fn(*args)
-            except Exception as exc:
+            except BaseException as exc:
+                if isinstance(exc, self._cancelled_exc):
+                    raise
                 self._report(run, f"raised in {label}", exc)
+                if not isinstance(exc, Exception):
+                    self._abort(exc)
                 continue
             if inspect.isawaitable(result):
                 pending.append((label, result))
@@ -995,8 +1108,12 @@ class Scheduler:
             with anyio.move_on_after(self._hook_timeout) as scope:
                 try:
                     await awaitable
-                except Exception as exc:
+                except self._cancelled_exc:
+                    raise
+                except BaseException as exc:
                     self._report(run, f"raised in {label}", exc)
+                    if not isinstance(exc, Exception):
+                        self._abort(exc)
         finally:
             if strand is None:
                 self._slice_done()

@@ -153,7 +153,7 @@ class SequenceProgram:
         assert active.program is not None
         try:
             result = active.program.step()
-        except Exception:
+        except BaseException:
             self._close(EndCondition.ERROR)
             raise
         if result is not True:
@@ -174,7 +174,7 @@ class SequenceProgram:
             assert activation.program is not None
             try:
                 result = activation.program.start()
-            except Exception:
+            except BaseException:
                 self._close(EndCondition.ERROR)
                 raise
             if result is not True:
@@ -237,7 +237,7 @@ class GroupProgram:
             assert slot.activation.program is not None
             try:
                 result = slot.activation.program.step()
-            except Exception:
+            except BaseException:
                 self._fail(slot)
                 raise
             self._note(slot, result)
@@ -251,7 +251,7 @@ class GroupProgram:
             self._next += 1
             try:
                 activation = _begin(run, child)
-            except Exception:
+            except BaseException:
                 self._fail(None)
                 raise
             slot = _Slot(activation)
@@ -259,7 +259,7 @@ class GroupProgram:
             assert activation.program is not None
             try:
                 result = activation.program.start()
-            except Exception:
+            except BaseException:
                 self._fail(slot)
                 raise
             self._note(slot, result)

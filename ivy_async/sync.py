@@ -26,6 +26,17 @@ Differences from the async form, on purpose: ``schedule`` and ``cancel`` return 
 effects have settled (the start segment ran, displaced runs ended and their hooks returned), as
 a plain call should. Inside a command body (where the loop is already running) they are the
 async scheduler's own ``schedule``/``cancel``, which decide at once.
+
+Ctrl+C
+------
+A ``KeyboardInterrupt`` (or ``SystemExit``) raised in a command, or arriving while a call runs,
+stops the scheduler: every started run gets its one terminal end (the raiser's ``end(ERROR)``, the
+others ``end(INTERRUPTED)``: motors stop), the scheduler closes, and the same exception leaves the
+call. Python raises Ctrl+C wherever the main thread happens to be, so while a call runs the
+scheduler has its own SIGINT handler (installed only over Python's default one, in the main
+thread): in command code it raises at once, as Python would; inside ivy_async's or the event
+loop's own bookkeeping it raises at the next point between two of the loop's callbacks, so that
+no count is left half-updated and the shutdown cannot hang.
 """
 
 from __future__ import annotations
@@ -33,9 +44,11 @@ from __future__ import annotations
 import asyncio
 import contextvars
 import logging
+import signal
+import sysconfig
 import threading
 from collections.abc import Callable, Coroutine, Hashable
-from types import TracebackType
+from types import FrameType, TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from ._errors import IvyError, SchedulerNotRunningError
@@ -100,6 +113,19 @@ class SyncScheduler:
             self._loop.close()
             raise
         self._token: contextvars.Token[SyncScheduler | None] | None = _current_sync.set(self)
+        self._sigint_installed = False
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+            signal.signal(signal.SIGINT, self._on_sigint)
+            self._sigint_installed = True
+
+    def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
+        if self._closed or not self._loop.is_running() or _in_command_code(frame):
+            raise KeyboardInterrupt  # where Python would raise it: nothing of ours is half done
+        # In ivy_async's or the loop's own bookkeeping: raise between two callbacks instead.
+        self._loop.call_soon_threadsafe(_raise_keyboard_interrupt)
 
     async def _host_main(self, opened: asyncio.Future[None]) -> None:
         async with self._sched:
@@ -128,7 +154,31 @@ class SyncScheduler:
                 f"SyncScheduler.{what}() called from inside a command; there, await "
                 f"`ctx.scheduler.{what}()` or let the robot loop call it"
             )
-        return self._loop.run_until_complete(coro)
+        return self._call(coro)
+
+    def _call(self, coro: Coroutine[Any, Any, T]) -> T:
+        task = self._loop.create_task(coro)
+        try:
+            return self._loop.run_until_complete(task)
+        except BaseException as exc:
+            if not isinstance(exc, Exception):
+                self._stop_on(exc, task)
+            raise
+
+    def _stop_on(self, exc: BaseException, task: asyncio.Task[Any]) -> None:
+        """Ctrl+C (or another BaseException) left a call: stop, every end hook called, and close."""
+        if self._closed:
+            return
+        self._sched._abort(exc)  # nothing if it is the scheduler's own, raised by the call
+        if not task.done():
+            try:
+                self._loop.run_until_complete(task)  # the call ends with the shutdown it awaits
+            except BaseException:  # the exception on its way out is the one to see
+                pass
+        try:
+            self.close()
+        except Exception:
+            logger.exception("SyncScheduler.close() failed while %s propagated", type(exc))
 
     async def _then_settle(self, fn: Callable[[], T]) -> T:
         result = fn()
@@ -167,7 +217,7 @@ class SyncScheduler:
         self._check("schedule")
         if self._in_loop():
             return self._sched.schedule(cmd)
-        return self._loop.run_until_complete(self._then_settle(lambda: self._sched.schedule(cmd)))
+        return self._call(self._then_settle(lambda: self._sched.schedule(cmd)))
 
     def cancel(self, target: Command | Run) -> None:
         """End a command's live run (or the given run); returns once its end hook returned."""
@@ -175,7 +225,7 @@ class SyncScheduler:
         if self._in_loop():
             self._sched.cancel(target)
             return
-        self._loop.run_until_complete(self._then_settle(lambda: self._sched.cancel(target)))
+        self._call(self._then_settle(lambda: self._sched.cancel(target)))
 
     def cancel_all(self) -> None:
         """End every live run (no waiter starts because of it); returns once they all ended."""
@@ -183,7 +233,7 @@ class SyncScheduler:
         if self._in_loop():
             self._sched.cancel_all()
             return
-        self._loop.run_until_complete(self._then_settle(self._sched.cancel_all))
+        self._call(self._then_settle(self._sched.cancel_all))
 
     def is_scheduled(self, cmd: Command) -> bool:
         """True while ``cmd`` has a live (queued, running or suspended) run."""
@@ -237,6 +287,8 @@ class SyncScheduler:
             finally:
                 loop.close()
                 self._forget()
+                if self._sigint_installed and signal.getsignal(signal.SIGINT) == self._on_sigint:
+                    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def _forget(self) -> None:
         if _current_sync.get() is self:
@@ -268,6 +320,29 @@ class SyncScheduler:
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
         return f"<SyncScheduler {state} time={self.time:g}>"
+
+
+def _raise_keyboard_interrupt() -> None:
+    raise KeyboardInterrupt
+
+
+# Modules whose code keeps the scheduler's and the event loop's bookkeeping: Ctrl+C waits for a
+# point between two callbacks rather than interrupting them. (ivy_async.examples is user code.)
+_BOOKKEEPING = ("ivy_async", "asyncio", "anyio", "sniffio")
+_STDLIB = sysconfig.get_paths()["stdlib"]
+
+
+def _in_command_code(frame: FrameType | None) -> bool:
+    """True if the innermost frame that is not the standard library's is the user's code."""
+    while frame is not None:
+        module = frame.f_globals.get("__name__", "")
+        top = module.partition(".")[0]
+        if top in _BOOKKEEPING and not module.startswith("ivy_async.examples"):
+            return False
+        if not frame.f_code.co_filename.startswith(_STDLIB):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _in_async_code() -> bool:

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import anyio
 import anyio.lowlevel
 
+from ._current import Inside, inside
 from ._enums import RunState
 from ._park import TICK
 
@@ -81,6 +82,7 @@ class Strand:
 def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any, Any]:
     """Step ``coro`` to completion on behalf of ``strand``; see the module docstring."""
     run = strand.run
+    inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
     sched: Scheduler = run._sched
     gate = sched._gate
     shared_gate = gate.bind() == "asyncio"

@@ -236,6 +236,24 @@ class TickOverrun(Event):
         )
 
 
+@dataclass(frozen=True)
+class ClockStep(Event):
+    """The scheduler's clock stepped back, or jumped forward by more than a period.
+
+    ``step`` is in seconds: negative when the clock went back (the periodic loop re-anchored its
+    grid on the new time instead of waiting out the step), positive when it went forward (the
+    loop skipped the missed ticks instead of running them back to back). A forward step may
+    also be a wake-up that came that late.
+    """
+
+    step: float = 0.0
+
+    def __str__(self) -> str:
+        if self.step < 0:
+            return f"clock stepped back {-self.step:.3f} s: the periodic loop re-anchored"
+        return f"clock jumped forward {self.step:.3f} s: the periodic loop skipped the ticks missed"
+
+
 def _shared(run: Run | None, by: Run) -> str:
     shared = (frozenset() if run is None else run.requires) & by.requires
     return ", ".join(sorted(requirement_label(r) for r in shared)) or "?"

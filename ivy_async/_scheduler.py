@@ -31,6 +31,7 @@ import contextvars
 import inspect
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import Awaitable, Callable, Hashable
 from time import perf_counter
@@ -45,6 +46,7 @@ from ._arbiter import Arbiter, Verdict
 from ._bindings import Binding, wiring
 from ._clock import Clock, MonotonicClock
 from ._command import Command
+from ._current import Inside, inside
 from ._driver import Strand, drive
 from ._enums import EndCondition, InterruptedBehavior, RunState
 from ._errors import (
@@ -55,6 +57,7 @@ from ._errors import (
     SchedulerNotRunningError,
 )
 from ._events import (
+    ClockStep,
     Ended,
     EventBus,
     Failed,
@@ -155,6 +158,7 @@ class Scheduler:
         self._jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
         self._busy = 0
         self._quiet_events: list[anyio.Event] = []
+        self._body_settlers: list[tuple[Strand, anyio.Event, bool]] = []
         self._reactor_idle: anyio.Event | None = None
         self._freed: list[Hashable] = []
         self._in_step = False
@@ -182,6 +186,7 @@ class Scheduler:
         self._fatal_delivered = False
         self._host_calls = 0
         self._last_time = 0.0
+        self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -189,6 +194,7 @@ class Scheduler:
         if self._used:
             raise SchedulerNotRunningError("a Scheduler can be entered only once; make a new one")
         self._used = True
+        self._thread = threading.get_ident()
         self._cancelled_exc = anyio.get_cancelled_exc_class()
         self._tg = anyio.create_task_group()
         await self._tg.__aenter__()
@@ -250,8 +256,23 @@ class Scheduler:
                 f"Scheduler.{what}: the scheduler {state}; use it inside "
                 "`async with Scheduler() as sched:`"
             )
+        if threading.get_ident() != self._thread:
+            raise self._wrong_thread(what)
         if self.events._delivering:
             raise reentry_error(what)
+
+    def _check_thread(self, what: str) -> None:
+        if threading.get_ident() != self._thread:
+            raise self._wrong_thread(what)
+
+    def _wrong_thread(self, what: str) -> IvyError:
+        return IvyError(
+            f"Scheduler.{what}: called from thread {threading.current_thread().name!r}, but "
+            "this scheduler belongs to its event loop's thread; from another thread, go through "
+            f"the loop (anyio.from_thread.run_sync(sched.{what}, ...) in a thread started by "
+            "anyio.to_thread), or drive commands from a plain thread with ivy_async.sync."
+            "SyncScheduler"
+        )
 
     # -- public operations -----------------------------------------------------------------------
 
@@ -372,6 +393,7 @@ class Scheduler:
 
         >>> sched.bind(gamepad.a).rise(raise_arm)            # doctest: +SKIP
         """
+        self._check_thread("bind")
         return wiring(self).bind(pred)
 
     def set_default(self, requirement: Hashable, cmd: Command | None) -> None:
@@ -380,6 +402,7 @@ class Scheduler:
         ``cmd`` must require ``requirement``; ``None`` clears the default. Replacing a default
         does not end a running old one.
         """
+        self._check_thread("set_default")
         wiring(self).set_default(requirement, cmd)
 
     def snapshot(self) -> Snapshot:
@@ -394,6 +417,10 @@ class Scheduler:
         """
         self._check_open("settle")
         await self._raise_fatal()
+        caller = inside.get()
+        if caller is not None and caller.strand is not None:
+            await self._settle_inside(caller.strand)
+            return
         self._host_calls += 1
         try:
             self._serve_freed()
@@ -404,6 +431,33 @@ class Scheduler:
         await self._raise_fatal()
         self._raise_failure()
 
+    async def _settle_inside(self, strand: Strand) -> None:
+        """``settle()`` from a body: wait for every effect but this very slice.
+
+        The slice cannot end while it waits, so its count is set aside first (the driver must not
+        pay it as the wait goes by: on trio that woke the very wait it was about to block on).
+        When everything else is quiet, the slice is owed again before it wakes, so a host's
+        ``settle()`` or tick waits for the rest of it.
+        """
+        owed = strand.counted
+        if owed:
+            strand.counted = False
+            self._busy -= 1
+        self._serve_freed()
+        if not self._busy:
+            if owed:
+                strand.counted = True
+                self._busy += 1
+            return
+        entry = (strand, anyio.Event(), owed)
+        self._body_settlers.append(entry)
+        try:
+            await entry[1].wait()
+        finally:
+            if entry in self._body_settlers:  # ended while it waited: nothing to owe
+                self._body_settlers.remove(entry)
+        self._raise_failure()
+
     async def tick(self) -> None:
         """One tick (SPEC §8): bindings, defaults, release parked runs, wait for their slices."""
         self._check_open("tick")
@@ -411,6 +465,14 @@ class Scheduler:
             raise IvyError(
                 f"Scheduler.tick: this scheduler ticks itself every {self._period:g} s; "
                 "create it with period=None to tick by hand"
+            )
+        caller = inside.get()
+        if caller is not None:
+            raise IvyError(
+                f"Scheduler.tick: called from inside command {caller.run.command.name!r} "
+                f"(scheduled at {caller.run._scheduled_at}); a command cannot tick its own "
+                "scheduler (that is a tick inside a tick): await ctx.tick() to wait for the "
+                "next one, or ctx.scheduler.settle() to let other effects happen"
             )
         if self._ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
@@ -472,17 +534,29 @@ class Scheduler:
         period, clock = self._period, self._clock
         with self._loop_scope:
             try:
-                deadline = clock.now()
+                # Tick k is due at anchor + k * period: computed, never summed, so the grid does
+                # not drift (and virtual time lands exactly on it).
+                anchor = clock.now()
+                k = 0
                 while self._fatal is None:
                     await self._tick()
                     if self._tick_last > period:
                         self._report_overrun(period)
-                    deadline += period
+                    k += 1
                     now = clock.now()
-                    if now > deadline:
+                    late = now - (anchor + k * period)
+                    if late > 0:
                         # Keep the phase, skip the missed ticks: never run ticks back to back.
-                        deadline += math.ceil((now - deadline) / period) * period
-                    await clock.sleep_until(deadline)
+                        skipped = math.ceil(late / period)
+                        if late > period and self._tick_last <= period:
+                            self._report_clock_step(late)  # not a slow tick: time jumped
+                        k += skipped
+                    elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
+                        # The clock stepped back: waiting for the old grid would stall the loop
+                        # for the size of the step. Start a new grid at the new time instead.
+                        self._report_clock_step(late + period)
+                        anchor, k = now, 1
+                    await clock.sleep_until(anchor + k * period)
             except BaseException as exc:
                 if isinstance(exc, (Exception, self._cancelled_exc)):
                     raise
@@ -512,6 +586,12 @@ class Scheduler:
                     slowest=slowest,
                 )
             )
+
+    def _report_clock_step(self, step: float) -> None:
+        event = ClockStep(self.time, None, step=step)
+        logger.warning("%s", event)
+        if self.events:
+            self.events.emit(event)
 
     def _note_slow_slice(self, run: Run, elapsed: float) -> None:
         slowest = self._slowest
@@ -573,6 +653,17 @@ class Scheduler:
     def _slice_done(self) -> None:
         self._busy -= 1
         if not self._busy:
+            if self._body_settlers:
+                # Bodies waiting in settle() go on first, their slices owed again: whoever else
+                # waits for quiet waits for those slices to reach their next await.
+                settlers, self._body_settlers = self._body_settlers, []
+                for strand, event, owed in settlers:
+                    if owed:
+                        strand.counted = True
+                        self._busy += 1
+                    event.set()
+                if self._busy:
+                    return
             if self._quiet_events:
                 events, self._quiet_events = self._quiet_events, []
                 for event in events:
@@ -1064,6 +1155,7 @@ class Scheduler:
         after: anyio.Event | None = None,
         calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] | None = None,
     ) -> None:
+        inside.set(Inside(run, None))  # a hook's task runs the run's code too
         try:
             with anyio.CancelScope(shield=True):
                 if after is not None:

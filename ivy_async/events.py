@@ -9,6 +9,7 @@ one readable line. See ``docs/observability.md``.
 
 from __future__ import annotations
 
+from ._events import ClockStep as ClockStep
 from ._events import Ended as Ended
 from ._events import Event as Event
 from ._events import EventBus as EventBus
@@ -32,6 +33,7 @@ from ._snapshot import Snapshot as Snapshot
 from ._snapshot import TickStatistics as TickStatistics
 
 __all__ = (
+    "ClockStep",
     "Ended",
     "Event",
     "EventBus",

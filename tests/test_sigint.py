@@ -23,7 +23,15 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="sends POSIX signals"
 TRIES = 3  # per program: the signal lands somewhere else in the loop each time
 
 COMMANDS = """
+import faulthandler
+import signal
 import sys
+
+faulthandler.dump_traceback_later(10, exit=True)  # a hang prints where it is, then exits
+# A child of a non-interactive shell may inherit SIGINT ignored (Python then installs no
+# handler): Ctrl+C must mean here what it means on a robot.
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 from ivy_async import Command
 
 motors = {"arm": 0.0, "drive": 0.0}
@@ -100,9 +108,6 @@ def interrupt(tmp_path: Path, program: str, *args: str) -> tuple[float, str]:
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
-        # A child of a non-interactive shell may inherit SIGINT ignored; Python then never
-        # installs its handler. Restore the default so the signal means what it does on a robot.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     assert proc.stdout is not None
     try:

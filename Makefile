@@ -31,6 +31,7 @@ lint: $(STAMP)
 	$(PY) -m ruff check ivy_async tests benchmarks
 	$(PY) -m ruff format --check ivy_async tests benchmarks
 	$(PY) -m mypy
+	$(VENV)/bin/lint-imports
 
 # The long soak (benchmarks/soak.py: 1,000,000 ticks of churn on asyncio, 200,000 on trio; memory,
 # tasks and tables must stay flat) and the stateful suite: 10,000 general and 5,000 suspension

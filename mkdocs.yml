@@ -6,10 +6,6 @@ repo_name: ivy_async
 docs_dir: docs
 strict: true
 
-# Internal notes live beside the pages but are not part of the site.
-exclude_docs: |
-  _*.md
-
 # Every page must be reachable: a page on disk but missing from nav fails the strict build.
 validation:
   nav:

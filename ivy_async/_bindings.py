@@ -36,9 +36,10 @@ import weakref
 from collections.abc import Callable, Hashable
 from typing import TYPE_CHECKING, Literal
 
-from ._enums import RunState
+from ._command import check_command
+from ._enums import Edge, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError, RequirementError
-from ._validate import callable_name, check_callable, check_command, check_seconds, user_location
+from ._validate import callable_name, check_callable, check_seconds, user_location
 
 if TYPE_CHECKING:
     from ._command import Command
@@ -53,14 +54,11 @@ logger = logging.getLogger("ivy_async")
 # the tick at which 0.1 s have passed because the sum came out 1e-17 short.
 _TIME_EPSILON = 1e-9
 
-_RISE, _FALL, _RISE_TO_FALL, _FALL_TO_RISE, _TOGGLE_RISE, _TOGGLE_FALL = range(6)
-_ACTION_NAMES = ("rise", "fall", "rise_to_fall", "fall_to_rise", "toggle_rise", "toggle_fall")
-
 
 class _Action:
     __slots__ = ("command", "kind", "run")
 
-    def __init__(self, kind: int, command: Command) -> None:
+    def __init__(self, kind: Edge, command: Command) -> None:
         self.kind = kind
         self.command = command
         self.run: Run | None = None  # the run a while-held action started and may cancel
@@ -136,14 +134,14 @@ class Binding:
         return self._removed
 
     def __repr__(self) -> str:
-        actions = ", ".join(f"{_ACTION_NAMES[a.kind]}({a.command.name})" for a in self._actions)
+        actions = ", ".join(f"{a.kind.value}({a.command.name})" for a in self._actions)
         state = " removed" if self._removed else ""
         return f"<Binding {self._name!r}{state} [{actions}]>"
 
     # -- actions ---------------------------------------------------------------------------------
 
-    def _add(self, kind: int, cmd: Command) -> Binding:
-        method = _ACTION_NAMES[kind]
+    def _add(self, kind: Edge, cmd: Command) -> Binding:
+        method = kind.value
         check_command(cmd, f"Binding.{method}")
         if self._removed:
             raise IvyError(f"Binding.{method}({cmd.name!r}): binding {self._name!r} was removed")
@@ -152,27 +150,27 @@ class Binding:
 
     def rise(self, cmd: Command) -> Binding:
         """Schedule ``cmd`` when the condition becomes true."""
-        return self._add(_RISE, cmd)
+        return self._add(Edge.RISE, cmd)
 
     def fall(self, cmd: Command) -> Binding:
         """Schedule ``cmd`` when the condition becomes false."""
-        return self._add(_FALL, cmd)
+        return self._add(Edge.FALL, cmd)
 
     def rise_to_fall(self, cmd: Command) -> Binding:
         """Run ``cmd`` while the condition is true: schedule on rise, cancel that run on fall."""
-        return self._add(_RISE_TO_FALL, cmd)
+        return self._add(Edge.RISE_TO_FALL, cmd)
 
     def fall_to_rise(self, cmd: Command) -> Binding:
         """Run ``cmd`` while the condition is false: schedule on fall, cancel that run on rise."""
-        return self._add(_FALL_TO_RISE, cmd)
+        return self._add(Edge.FALL_TO_RISE, cmd)
 
     def toggle_rise(self, cmd: Command) -> Binding:
         """On each rise: cancel ``cmd`` if it is scheduled, else schedule it."""
-        return self._add(_TOGGLE_RISE, cmd)
+        return self._add(Edge.TOGGLE_RISE, cmd)
 
     def toggle_fall(self, cmd: Command) -> Binding:
         """On each fall: cancel ``cmd`` if it is scheduled, else schedule it."""
-        return self._add(_TOGGLE_FALL, cmd)
+        return self._add(Edge.TOGGLE_FALL, cmd)
 
     def remove(self) -> None:
         """Stop polling and acting. Idempotent.
@@ -269,21 +267,21 @@ class Binding:
         for action in list(self._actions):
             kind = action.kind
             if value:  # rising edge
-                if kind == _RISE:
+                if kind is Edge.RISE:
                     sched.schedule(action.command)
-                elif kind == _RISE_TO_FALL:
+                elif kind is Edge.RISE_TO_FALL:
                     action.run = _live_or_none(sched.schedule(action.command))
-                elif kind == _FALL_TO_RISE:
+                elif kind is Edge.FALL_TO_RISE:
                     _cancel_started(sched, action)
-                elif kind == _TOGGLE_RISE:
+                elif kind is Edge.TOGGLE_RISE:
                     _toggle(sched, action.command)
-            elif kind == _FALL:
+            elif kind is Edge.FALL:
                 sched.schedule(action.command)
-            elif kind == _FALL_TO_RISE:
+            elif kind is Edge.FALL_TO_RISE:
                 action.run = _live_or_none(sched.schedule(action.command))
-            elif kind == _RISE_TO_FALL:
+            elif kind is Edge.RISE_TO_FALL:
                 _cancel_started(sched, action)
-            elif kind == _TOGGLE_FALL:
+            elif kind is Edge.TOGGLE_FALL:
                 _toggle(sched, action.command)
             if self._removed:  # an action's side effect removed us (a hook, a subscriber)
                 return

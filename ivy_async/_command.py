@@ -20,8 +20,9 @@ import inspect
 from collections.abc import Awaitable, Callable, Coroutine, Hashable, Iterable
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar, overload
 
+from ._current import current_target
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
-from ._errors import IvyTypeError
+from ._errors import CommandTypeError, IvyTypeError
 from ._validate import (
     callable_name,
     check_async_body,
@@ -427,20 +428,14 @@ class Command:
         runs in, else the open :class:`ivy_async.sync.SyncScheduler` of this thread; without one,
         :class:`SchedulerNotRunningError`.
         """
-        from .sync import current_target
-
         return current_target("schedule").schedule(self)
 
     def cancel(self) -> None:
         """``sched.cancel(self)`` on the current scheduler (see :meth:`schedule`)."""
-        from .sync import current_target
-
         current_target("cancel").cancel(self)
 
     def is_scheduled(self) -> bool:
         """``sched.is_scheduled(self)`` on the current scheduler (see :meth:`schedule`)."""
-        from .sync import current_target
-
         return current_target("is_scheduled").is_scheduled(self)
 
     # -- per run ---------------------------------------------------------------------------------
@@ -603,3 +598,10 @@ def command(
     if fn is None:
         return wrap
     return wrap(fn)
+
+
+def check_command(value: object, where: str) -> Any:
+    """``value`` itself if it is a ``Command``, else a ``CommandTypeError`` naming it."""
+    if not isinstance(value, Command):
+        raise CommandTypeError(value, where)
+    return value

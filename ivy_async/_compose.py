@@ -31,13 +31,14 @@ import itertools
 from collections.abc import Callable, Hashable, Iterable
 from typing import TYPE_CHECKING
 
-from ._command import Command, StepProgram
-from ._concurrent import Kind, run_group
+from ._command import Command, StepProgram, check_command
+from ._concurrent import run_group
+from ._enums import GroupKind
 from ._errors import CompositionError, IvyTypeError, IvyValueError
 from ._events import requirement_label
 from ._inline import run_inline
 from ._steps import Choose, GroupProgram, SequenceProgram, is_step
-from ._validate import callable_name, check_command
+from ._validate import callable_name
 
 if TYPE_CHECKING:
     from ._context import Context
@@ -121,7 +122,7 @@ def sequence_of(
     return Command._from_body(body, name=name, requires=requires, priority=priority)
 
 
-def _group(kind: Kind, children: tuple[Command, ...], name: str) -> Command:
+def _group(kind: GroupKind, children: tuple[Command, ...], name: str) -> Command:
     requires, priority = _union(children), _top(children)
     if all(is_step(child) for child in children):
 
@@ -156,7 +157,7 @@ def parallel(*commands: Command) -> Command:
     children = _children("parallel", commands)
     _check_disjoint("parallel", children)
     name = f"({' & '.join(_operand(c) for c in children)})" if children else "parallel()"
-    return _group(Kind.PARALLEL, children, name)
+    return _group(GroupKind.PARALLEL, children, name)
 
 
 def race(*commands: Command) -> Command:
@@ -167,7 +168,7 @@ def race(*commands: Command) -> Command:
     children = _children("race", commands)
     _check_disjoint("race", children)
     name = f"({' | '.join(_operand(c) for c in children)})" if children else "race()"
-    return _group(Kind.RACE, children, name)
+    return _group(GroupKind.RACE, children, name)
 
 
 def deadline(dl: Command, *others: Command) -> Command:
@@ -179,7 +180,7 @@ def deadline(dl: Command, *others: Command) -> Command:
     """
     children = _children("deadline", (dl, *others))
     _check_disjoint("deadline", children)
-    return _group(Kind.DEADLINE, children, f"deadline({', '.join(c.name for c in children)})")
+    return _group(GroupKind.DEADLINE, children, f"deadline({', '.join(c.name for c in children)})")
 
 
 def _check_count(value: object, where: str) -> int:

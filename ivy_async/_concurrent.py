@@ -42,30 +42,31 @@ import anyio
 
 from ._context import Context
 from ._driver import Strand, drive
-from ._enums import EndCondition
+from ._enums import EndCondition, GroupKind
 from ._inline import _drive_program, _end_frame
 
 if TYPE_CHECKING:
     from ._command import Command
     from ._run import Run
 
-__all__ = ["Group", "Kind"]
+__all__ = ["Group", "run_group"]
 
 
-class Kind(enum.Enum):
-    """Which children decide when a group is over."""
+class _Status(enum.Enum):
+    """A child's status within one run of its group."""
 
-    PARALLEL = "parallel"  # all of them
-    RACE = "race"  # the first to finish
-    DEADLINE = "deadline"  # the first child
+    PENDING = "pending"
+    RUNNING = "running"
+    FINISHED = "finished"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
+    SKIPPED = "skipped"
 
 
-# A child's status within one run of its group.
-_PENDING, _RUNNING, _FINISHED, _FAILED, _INTERRUPTED, _SKIPPED = range(6)
 _STATUS_OF = {
-    EndCondition.NATURALLY: _FINISHED,
-    EndCondition.ERROR: _FAILED,
-    EndCondition.INTERRUPTED: _INTERRUPTED,
+    EndCondition.NATURALLY: _Status.FINISHED,
+    EndCondition.ERROR: _Status.FAILED,
+    EndCondition.INTERRUPTED: _Status.INTERRUPTED,
 }
 
 
@@ -136,7 +137,7 @@ class Group:
         "wake",
     )
 
-    def __init__(self, ctx: Context, kind: Kind, children: tuple[Command, ...]) -> None:
+    def __init__(self, ctx: Context, kind: GroupKind, children: tuple[Command, ...]) -> None:
         run = ctx._run
         count = len(children)
         self.run_ = run
@@ -144,7 +145,7 @@ class Group:
         self.root = ctx._strand
         self.kind = kind
         self.children = children
-        self.status = [_PENDING] * count
+        self.status = [_Status.PENDING] * count
         self.errors: list[BaseException | None] = [None] * count
         self.strands: list[_ChildStrand | None] = [None] * count
         self.scopes: list[anyio.CancelScope | None] = [None] * count
@@ -233,7 +234,7 @@ class Group:
             return
         status = self.status
         for i, state in enumerate(status):
-            if state == _FAILED:
+            if state is _Status.FAILED:
                 self._decide(self.errors[i])
                 return
         if self._won() or self.live == 0:
@@ -241,32 +242,32 @@ class Group:
 
     def _won(self) -> bool:
         status = self.status
-        if self.kind is Kind.RACE:
-            return _FINISHED in status
-        if self.kind is Kind.DEADLINE:
-            return status[0] == _FINISHED
-        return all(state == _FINISHED for state in status)
+        if self.kind is GroupKind.RACE:
+            return _Status.FINISHED in status
+        if self.kind is GroupKind.DEADLINE:
+            return status[0] is _Status.FINISHED
+        return all(state is _Status.FINISHED for state in status)
 
     def _determined(self) -> bool:
         """The outcome is known already, so no further child may start."""
         return (
             self.decided
-            or _FAILED in self.status
-            or (self.kind is not Kind.PARALLEL and self._won())
+            or _Status.FAILED in self.status
+            or (self.kind is not GroupKind.PARALLEL and self._won())
         )
 
     def _decide(self, failure: BaseException | None) -> None:
         self.decided = True
         self.failure = failure
         for i in range(self.next):
-            if self.status[i] in (_PENDING, _RUNNING):
+            if self.status[i] in (_Status.PENDING, _Status.RUNNING):
                 self._interrupt(i)
 
     def _abort(self) -> None:
         """The root itself is being cancelled: end every child that may still run."""
         self.decided = True
         for i in range(self.next):
-            if self.status[i] in (_PENDING, _RUNNING):
+            if self.status[i] in (_Status.PENDING, _Status.RUNNING):
                 self._interrupt(i)
 
     def _interrupt(self, i: int) -> None:
@@ -385,11 +386,11 @@ class Group:
             try:  # start at the first tick after the resumption (the driver holds it till then)
                 await sched._gate.wait(strand)
             except anyio.get_cancelled_exc_class():
-                self.status[i] = _SKIPPED
+                self.status[i] = _Status.SKIPPED
                 self._over(strand)
                 raise
         if self.decided or self._doomed():
-            self.status[i] = _SKIPPED  # never started: no hooks at all
+            self.status[i] = _Status.SKIPPED  # never started: no hooks at all
             self._over(strand)
             return
         try:
@@ -399,14 +400,14 @@ class Group:
                 raise
             if not isinstance(exc, Exception):
                 sched._abort(exc)
-            self.status[i], self.errors[i] = _FAILED, exc
+            self.status[i], self.errors[i] = _Status.FAILED, exc
             self._over(strand)
             return
         ctx = Context(run, strand)
         body = activation.body
         coro = body(ctx) if body is not None else _drive_program(ctx, activation)
         run._frames.append(activation)
-        self.status[i] = _RUNNING
+        self.status[i] = _Status.RUNNING
         condition = EndCondition.INTERRUPTED
         error: BaseException | None = None
         try:
@@ -433,6 +434,6 @@ class Group:
             self._over(strand)
 
 
-async def run_group(ctx: Context, kind: Kind, children: tuple[Command, ...]) -> None:
+async def run_group(ctx: Context, kind: GroupKind, children: tuple[Command, ...]) -> None:
     """Run ``children`` concurrently inside ``ctx``'s run, as ``kind`` says."""
     await Group(ctx, kind, children).run()

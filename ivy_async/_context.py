@@ -11,8 +11,10 @@ import types
 from collections.abc import Callable, Generator
 from typing import TYPE_CHECKING, Any
 
+from ._bindings import scoped_bind
 from ._enums import RunState
 from ._errors import IvyError
+from ._inline import run_inline
 from ._park import TICK
 from ._validate import check_callable, check_seconds
 
@@ -94,8 +96,6 @@ class Context:
         here.
         """
         self._check("run")
-        from ._inline import run_inline
-
         return await run_inline(self, cmd)
 
     def bind(self, pred: Callable[[], object]) -> Binding:
@@ -109,6 +109,4 @@ class Context:
         ...     await ctx.wait_until(lambda: intake.has_piece)
         """
         self._check("bind")
-        from ._bindings import scoped_bind
-
         return scoped_bind(self._run, pred)

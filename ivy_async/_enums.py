@@ -81,3 +81,25 @@ class RunState(enum.Enum):
 
 
 _LIVE = frozenset({RunState.QUEUED, RunState.RUNNING, RunState.SUSPENDED})
+
+
+# -- internal kinds (not exported) ----------------------------------------------------------------
+
+
+class GroupKind(enum.Enum):
+    """Which children decide when a ``parallel``/``race``/``deadline`` group is over."""
+
+    PARALLEL = "parallel"  # all of them
+    RACE = "race"  # the first to finish
+    DEADLINE = "deadline"  # the first child
+
+
+class Edge(enum.Enum):
+    """What a binding does on an edge of its predicate (the method that added the action)."""
+
+    RISE = "rise"
+    FALL = "fall"
+    RISE_TO_FALL = "rise_to_fall"
+    FALL_TO_RISE = "fall_to_rise"
+    TOGGLE_RISE = "toggle_rise"
+    TOGGLE_FALL = "toggle_fall"

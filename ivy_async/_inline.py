@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
+from ._command import check_command
 from ._enums import EndCondition, RunState
 from ._errors import CompositionError, RequirementError
-from ._validate import check_command
 
 if TYPE_CHECKING:
     from ._command import Activation, Command

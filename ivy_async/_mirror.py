@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Literal, TypeVar
 
 import anyio
 
+from ._current import in_async_code
 from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
 from ._events import (
     Ended,
@@ -46,7 +47,7 @@ from ._events import (
     requirement_label,
 )
 from ._scheduler import Scheduler
-from .sync import SyncScheduler, _in_async_code
+from .sync import SyncScheduler
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -141,7 +142,7 @@ class Mirror:
         def start() -> None:
             task_group.start_soon(self._watch, name=name)
 
-        if _in_async_code():
+        if in_async_code():
             return start
         if isinstance(given, SyncScheduler):
 

@@ -45,8 +45,9 @@ import anyio.lowlevel
 from ._arbiter import Arbiter, Verdict
 from ._bindings import Binding, wiring
 from ._clock import Clock, MonotonicClock
-from ._command import Command
-from ._current import Inside, inside
+from ._command import Command, check_command
+from ._context import Context
+from ._current import Inside, closed, current_scheduler, inside, opened, scheduler_var
 from ._driver import Strand, drive
 from ._enums import EndCondition, InterruptedBehavior, RunState
 from ._errors import (
@@ -75,9 +76,9 @@ from ._events import (
 from ._park import TickGate, Timers
 from ._run import Run
 from ._snapshot import Snapshot, take_snapshot
-from ._validate import check_command, check_seconds, user_location
+from ._validate import check_seconds, user_location
 
-__all__ = ["Scheduler", "current_scheduler"]
+__all__ = ["Scheduler", "current_scheduler"]  # the latter re-exported from _current
 
 logger = logging.getLogger("ivy_async")
 
@@ -85,22 +86,6 @@ logger = logging.getLogger("ivy_async")
 # in the same line cancelled it, say), the ones not yet begun are skipped: only its terminal end
 # follows.
 _PASSING = frozenset({"suspend", "resume", "end(SUSPENDED)"})
-
-_current: contextvars.ContextVar[Scheduler | None] = contextvars.ContextVar(
-    "ivy_async_scheduler", default=None
-)
-
-
-def current_scheduler() -> Scheduler:
-    """The scheduler of the ``async with Scheduler()`` block this task runs in."""
-    sched = _current.get()
-    if sched is None or not sched._open:
-        raise SchedulerNotRunningError(
-            "no ivy_async scheduler is running in this task; use `async with Scheduler() as "
-            "sched:` around the code that schedules commands"
-        )
-    return sched
-
 
 Job = Callable[..., None]
 
@@ -199,7 +184,8 @@ class Scheduler:
         self._tg = anyio.create_task_group()
         await self._tg.__aenter__()
         self._open = True
-        self._token = _current.set(self)
+        opened(self)
+        self._token = scheduler_var.set(self)
         self._tg.start_soon(self._reactor, name="ivy_async reactor")
         if self._period is not None:
             self._loop_scope = anyio.CancelScope()
@@ -219,11 +205,12 @@ class Scheduler:
                 await self._shutdown()
         finally:
             self._open = False
+            closed(self)
             self.events.close()  # every run has ended: event streams end too
             self._tg.cancel_scope.cancel()
             await self._tg.__aexit__(None, None, None)
             if self._token is not None:
-                _current.reset(self._token)
+                scheduler_var.reset(self._token)
         fatal = self._fatal
         if fatal is not None and not self._fatal_delivered:
             # Raised in user code while the host was elsewhere (it was cancelled to get here, or
@@ -976,8 +963,6 @@ class Scheduler:
             run._strands.remove(strand)
             run._task_spawned = False
             return
-        from ._context import Context
-
         run._begun = True
         activation = run._activation
         assert activation is not None

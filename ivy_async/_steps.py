@@ -24,8 +24,7 @@ from collections.abc import Awaitable, Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
 from ._command import Activation, Command, Step, _class_api_kind
-from ._concurrent import Kind
-from ._enums import EndCondition, RunState
+from ._enums import EndCondition, GroupKind, RunState
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -216,7 +215,7 @@ class GroupProgram:
 
     __slots__ = ("_children", "_kind", "_next", "_run", "_slots")
 
-    def __init__(self, run: Run, kind: Kind, children: tuple[Command, ...]) -> None:
+    def __init__(self, run: Run, kind: GroupKind, children: tuple[Command, ...]) -> None:
         self._run = run
         self._kind = kind
         self._children = children
@@ -274,9 +273,9 @@ class GroupProgram:
 
     def _determined(self) -> bool:
         slots = self._slots
-        if self._kind is Kind.RACE:
+        if self._kind is GroupKind.RACE:
             return any(slot.done for slot in slots)
-        if self._kind is Kind.DEADLINE:
+        if self._kind is GroupKind.DEADLINE:
             return bool(slots) and slots[0].done
         return False
 

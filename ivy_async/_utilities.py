@@ -18,13 +18,12 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ._command import Command, Step, StepProgram
+from ._command import Command, Step, StepProgram, check_command
 from ._compose import race, sequence_of
 from ._enums import EndCondition
 from ._errors import IvyTypeError, RequirementError
 from ._validate import (
     callable_name,
-    check_command,
     check_priority,
     check_requirements,
     check_seconds,

@@ -10,21 +10,13 @@ import sys
 from collections.abc import Callable, Hashable, Iterable
 from typing import Any, TypeVar
 
-from ._errors import CommandTypeError, IvyTypeError, IvyValueError, RequirementError
+from ._errors import IvyTypeError, IvyValueError, RequirementError
 
 E = TypeVar("E", bound=enum.Enum)
 
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 # The bundled examples (the demo) are user code: errors and traces should point into them.
 _EXAMPLES_DIR = os.path.join(_PACKAGE_DIR, "examples") + os.sep
-
-
-def check_command(value: object, where: str) -> Any:
-    from ._command import Command
-
-    if not isinstance(value, Command):
-        raise CommandTypeError(value, where)
-    return value
 
 
 def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:

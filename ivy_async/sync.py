@@ -51,13 +51,15 @@ from collections.abc import Callable, Coroutine, Hashable
 from types import FrameType, TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from ._current import closed, in_async_code, opened, sync_var
 from ._errors import IvyError, SchedulerNotRunningError
-from ._scheduler import Scheduler, current_scheduler
+from ._scheduler import Scheduler
 
 if TYPE_CHECKING:
     from ._bindings import Binding
     from ._clock import Clock
     from ._command import Command
+    from ._current import Target
     from ._run import Run
 
 __all__ = ("SyncScheduler",)
@@ -65,10 +67,6 @@ __all__ = ("SyncScheduler",)
 T = TypeVar("T")
 
 logger = logging.getLogger("ivy_async")
-
-_current_sync: contextvars.ContextVar[SyncScheduler | None] = contextvars.ContextVar(
-    "ivy_async_sync_scheduler", default=None
-)
 
 
 class SyncScheduler:
@@ -90,7 +88,7 @@ class SyncScheduler:
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
     ) -> None:
-        if _in_async_code():
+        if in_async_code():
             raise IvyError(
                 "SyncScheduler is for synchronous code; in async code use "
                 "`async with Scheduler(...) as sched:` and `await sched.tick()`"
@@ -106,13 +104,16 @@ class SyncScheduler:
         self._loop = asyncio.new_event_loop()
         try:
             self._stop: asyncio.Future[None] = self._loop.create_future()
-            opened: asyncio.Future[None] = self._loop.create_future()
-            self._host = self._loop.create_task(self._host_main(opened))
-            self._loop.run_until_complete(opened)
+            ready: asyncio.Future[None] = self._loop.create_future()
+            self._host = self._loop.create_task(self._host_main(ready))
+            self._loop.run_until_complete(ready)
         except BaseException:
             self._loop.close()
             raise
-        self._token: contextvars.Token[SyncScheduler | None] | None = _current_sync.set(self)
+        opened(self)
+        self._token: contextvars.Token[tuple[Target, int] | None] | None = sync_var.set(
+            (self, self._thread)
+        )
         self._sigint_installed = False
         if (
             threading.current_thread() is threading.main_thread()
@@ -291,14 +292,16 @@ class SyncScheduler:
                     signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def _forget(self) -> None:
-        if _current_sync.get() is self:
+        closed(self)
+        entry = sync_var.get()
+        if entry is not None and entry[0] is self:
             token, self._token = self._token, None
             try:
                 if token is None:
                     raise ValueError
-                _current_sync.reset(token)
+                sync_var.reset(token)
             except ValueError:  # closed in another context than it was opened in
-                _current_sync.set(None)
+                sync_var.set(None)
 
     def __enter__(self) -> SyncScheduler:
         return self
@@ -343,36 +346,3 @@ def _in_command_code(frame: FrameType | None) -> bool:
             return True
         frame = frame.f_back
     return False
-
-
-def _in_async_code() -> bool:
-    try:
-        asyncio.get_running_loop()
-    except RuntimeError:
-        pass
-    else:
-        return True
-    try:
-        import sniffio
-    except ImportError:  # pragma: no cover - trio (and so sniffio) is not installed
-        return False
-    try:
-        sniffio.current_async_library()
-    except sniffio.AsyncLibraryNotFoundError:
-        return False
-    return True
-
-
-def current_target(what: str) -> Scheduler | SyncScheduler:
-    """Where ``cmd.schedule()`` goes: the running scheduler, else this thread's SyncScheduler."""
-    try:
-        return current_scheduler()
-    except SchedulerNotRunningError:
-        sync = _current_sync.get()
-        if sync is not None and not sync._closed and sync._thread == threading.get_ident():
-            return sync
-        raise SchedulerNotRunningError(
-            f"Command.{what}(): no ivy_async scheduler is running here; use it inside "
-            "`async with Scheduler() as sched:` (or a command body), or open a "
-            "SyncScheduler in this thread first"
-        ) from None

@@ -8,8 +8,9 @@ The convention (also written down in docs/contributing-docs.md):
   ``anyio.run(main, backend=...)`` right after the block is executed; each page runs once per
   backend, asyncio and trio. A top-level ``anyio.run(main)`` written in the block (what a reader
   would type) is replaced by that, so ``main`` runs once, on the backend under test.
-- Opt out, rarely, for an illustrative snippet that cannot run: write the fence as
-  ````` ```python skip `````, or put ``<!-- no-test -->`` on the line before the fence.
+- Opt out, rarely, for an illustrative snippet that cannot run: put ``<!-- no-test -->`` on the
+  line before the fence. (Words after the language, as in ````` ```python skip `````, break the
+  site's rendering of the block; a test below rejects them.)
 - Examples check themselves with ``assert``; an example that only prints proves little.
 - A block titled like a pytest file (````` ```python title="test_arm.py" `````, or
   ``conftest.py``) is not executed in the page: the page's titled blocks are written to a fresh
@@ -102,7 +103,7 @@ def extract_examples(path: Path, text: str | None = None) -> list[Example]:
                 for ln in lines[start:end]
             ]
             before = lines[i - 1].strip() if i > 0 else ""
-            skip = "skip" in words[1:] or before == NO_TEST
+            skip = before == NO_TEST
             title = titled.group(1) if titled else None
             examples.append(Example(path, start + 1, "\n".join(body) + "\n", skip, title))
         i = end + 1
@@ -268,9 +269,58 @@ def test_pytest_files_run_in_their_own_directory(tmp_path: Path) -> None:
     assert "1 passed" in result.stdout
 
 
-def test_extractor_honours_both_opt_outs() -> None:
-    text = "```python skip\nimport nothing_here\n```\n<!-- no-test -->\n```python\n...\n```\n"
-    assert [e.skip for e in extract_examples(ROOT / "README.md", text)] == [True, True]
+def test_extractor_honours_the_opt_out() -> None:
+    text = "<!-- no-test -->\n```python\nimport nothing_here\n```\n```python\nx = 1\n```\n"
+    assert [e.skip for e in extract_examples(ROOT / "README.md", text)] == [True, False]
+
+
+_OPTION = re.compile(r"""\b[\w-]+=("[^"]*"|'[^']*'|\S+)""")
+
+
+def unrenderable_fences(text: str) -> list[tuple[int, str]]:
+    """Fences whose info string the site's Markdown (pymdownx.superfences) does not take as code.
+
+    After the language only ``key="value"`` options (``title=``, ``hl_lines=``...) may follow, or
+    the whole info may be an attribute list ``{.python ...}``; a bare word (```` ```python skip
+    ````) makes the fence plain text, and the code after it turns into paragraphs.
+    """
+    bad: list[tuple[int, str]] = []
+    inside: str | None = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        opened = _FENCE_OPEN.match(line)
+        if inside is not None:
+            if opened is not None and opened["fence"].startswith(inside) and not opened["info"]:
+                inside = None
+            continue
+        if opened is None:
+            continue
+        inside = opened["fence"]
+        info = opened["info"].strip()
+        if info.startswith("{"):
+            continue
+        if len(_OPTION.sub(" ", info).split()) > 1:
+            bad.append((number, line.strip()))
+    return bad
+
+
+def test_the_fence_checker_finds_bare_words_after_the_language() -> None:
+    text = (
+        '```python title="arm.py" hl_lines="2"\nx = 1\n```\n'
+        "```python skip\ny = 2\n```\n"
+        "```{.python .no-copy}\nz = 3\n```\n"
+        "````markdown\n```python skip\n```\n````\n"
+    )
+    assert unrenderable_fences(text) == [(4, "```python skip")]
+
+
+@pytest.mark.parametrize("page", doc_pages(), ids=[str(p.relative_to(ROOT)) for p in doc_pages()])
+def test_every_fence_renders_as_code(page: Path) -> None:
+    bad = unrenderable_fences(page.read_text(encoding="utf-8"))
+    assert not bad, (
+        f"{page.relative_to(ROOT)}: these fences would print as text on the site (only "
+        f'key="value" options may follow the language; to keep an example from running, put '
+        f"{NO_TEST} on the line before the fence): {bad}"
+    )
 
 
 def test_extractor_dedents_fences_inside_admonitions() -> None:

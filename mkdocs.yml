@@ -14,11 +14,17 @@ exclude_docs: |
 validation:
   nav:
     omitted_files: warn
+  # A link to a heading (or an {#id}) that does not exist fails the strict build too.
+  anchors: warn
 
 theme:
   name: material
+  # No web fonts: the site must read the same with no network (in the pits at a competition).
+  font: false
   features:
     - navigation.sections
+    - navigation.indexes
+    - toc.integrate
     - navigation.top
     - navigation.footer
     - content.code.copy
@@ -38,9 +44,18 @@ theme:
         icon: material/weather-sunny
         name: Light mode
 
+# Diagrams render offline: mermaid's browser bundle is vendored (docs/assets/javascripts/_VENDORED.md
+# says how to update it). Material uses a global `mermaid` when there is one instead of its CDN copy.
+extra_javascript:
+  - assets/javascripts/mermaid.min.js
+
+extra_css:
+  - stylesheets/extra.css
+
 markdown_extensions:
   - admonition
   - attr_list
+  - def_list
   - md_in_html
   - tables
   - toc:
@@ -56,6 +71,10 @@ markdown_extensions:
           format: !!python/name:pymdownx.superfences.fence_code_format
   - pymdownx.tabbed:
       alternate_style: true
+  # The changelog page includes CHANGELOG.md from the top of the repository.
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
 
 plugins:
   - search
@@ -97,9 +116,13 @@ nav:
   - Porting:
       - From Ivy (Java): porting-from-ivy.md
       - From robotpy commands2: porting-from-commands2.md
+  - Help:
+      - Troubleshooting: troubleshooting.md
+      - Glossary: glossary.md
+      - Changelog: changelog.md
   - Design:
       - Architecture and invariants: design.md
-      - Decisions where the spec is silent: decisions.md
+      - Decisions the rules leave open: decisions.md
       - Benchmarks: benchmarks.md
       - "Reliability: nothing is ever lost": reliability.md
   - API reference:
@@ -113,4 +136,5 @@ nav:
       - Dashboards and data logs: api/nt.md
       - Testing helpers: api/testing.md
       - Errors: api/errors.md
-  - Writing these docs: contributing-docs.md
+  - Contributing:
+      - Writing these docs: contributing-docs.md

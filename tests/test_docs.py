@@ -376,6 +376,30 @@ def test_a_failing_example_names_its_page_and_line() -> None:
     assert (Path(entry.path).name, entry.lineno + 1) == ("x.md", 7)
 
 
+
+def _imports_anyio(tree: ast.Module) -> bool:
+    return any(
+        isinstance(node, ast.Import) and any(alias.name == "anyio" for alias in node.names)
+        for node in tree.body
+    )
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
+def test_the_first_main_on_a_page_runs_as_shown(page: Path) -> None:
+    """A reader copies the first example that does something: it must say how it is run."""
+    examples = [e for e in extract_examples(page) if not e.skip and not e.is_pytest_file]
+    trees = [ast.parse(e.code) for e in examples]
+    first = next((i for i, tree in enumerate(trees) if _defines_async_main(tree)), None)
+    if first is None:
+        return
+    example, tree = examples[first], trees[first]
+    assert any(_is_anyio_run_main(node) for node in tree.body), (
+        f"{example.where}: end the page's first `async def main()` block with `anyio.run(main)`"
+    )
+    assert any(_imports_anyio(t) for t in trees[: first + 1]), (
+        f"{example.where}: `import anyio` in this block (or one above it)"
+    )
+
 # -- the API reference covers the public surface --------------------------------------------------
 
 PUBLIC_MODULES = ("testing", "sync", "events", "trace", "gamepad", "live", "nt")
@@ -407,3 +431,170 @@ def test_every_public_name_is_in_the_api_reference() -> None:
         "add `::: <name>` for these to a page in docs/api/ (and the page to mkdocs.yml): "
         + ", ".join(missing)
     )
+
+
+# -- the built site -------------------------------------------------------------------------------
+#
+# `mkdocs build --strict` fails on broken links and bad docstrings, but not on Markdown that
+# renders wrong. These tests read the HTML it writes. They use `site/` when it is newer than every
+# source (CI runs `make docs` first), else build the site into a temporary directory; without the
+# docs extra (`make docs` installs it) they are skipped.
+
+_SITE_SOURCES = ("docs", "ivy_async", "mkdocs.yml", "CHANGELOG.md")
+
+
+def _newest_source() -> float:
+    newest = 0.0
+    for name in _SITE_SOURCES:
+        path = ROOT / name
+        files = path.rglob("*") if path.is_dir() else [path]
+        newest = max([newest, *(f.stat().st_mtime for f in files if f.is_file())])
+    return newest
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    built = ROOT / "site" / "index.html"
+    if built.exists() and built.stat().st_mtime >= _newest_source():
+        return built.parent
+    pytest.importorskip("mkdocs", reason="the docs extra is not installed (make docs)")
+    pytest.importorskip("material", reason="the docs extra is not installed (make docs)")
+    target = tmp_path_factory.mktemp("site")
+    result = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet", "--site-dir", str(target)],
+        cwd=ROOT,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert result.returncode == 0, f"mkdocs build --strict failed:\n{result.stderr}"
+    return target
+
+
+def _pages(site: Path) -> list[Path]:
+    pages = sorted(site.rglob("*.html"))
+    assert len(pages) > 20, f"only {len(pages)} pages in {site}"
+    return pages
+
+
+_CODE = re.compile(r"<(pre|code)\b.*?</\1>", re.S)
+_TAG = re.compile(r"<[^>]+>")
+
+
+def _prose(html: str) -> str:
+    """The text of a page outside code, scripts and styles (what a reader sees as prose)."""
+    html = re.sub(r"<(script|style)\b.*?</\1>", " ", html, flags=re.S)
+    return _TAG.sub(" ", _CODE.sub(" ", html))
+
+
+def _offenders(site: Path, pattern: re.Pattern[str], text: str = "prose") -> dict[str, list[str]]:
+    found: dict[str, list[str]] = {}
+    for page in _pages(site):
+        html = page.read_text(encoding="utf-8")
+        hits = pattern.findall(_prose(html) if text == "prose" else html)
+        if hits:
+            found[str(page.relative_to(site))] = sorted(set(hits))[:5]
+    return found
+
+
+def test_no_code_fence_is_printed_as_text(site: Path) -> None:
+    # A fence Markdown did not take as code leaves its ``` (or ~~~) in the prose.
+    assert not _offenders(site, re.compile(r"`{3,}[^`\s]*|~{3,}\w*"))
+
+
+def test_no_markdown_table_is_printed_as_text(site: Path) -> None:
+    assert not _offenders(site, re.compile(r"\|\s*:?-{3,}:?\s*\|"))
+
+
+def test_no_sphinx_role_is_printed_as_text(site: Path) -> None:
+    # Docstrings cross-reference with [`Name`][ivy_async.Name]; a reST role shows up literally.
+    role = re.compile(r":(?:py:)?(?:meth|class|func|attr|mod|exc|data|obj|const|ref):")
+    assert not _offenders(site, role, text="html")
+
+
+def test_no_page_cites_a_document_outside_the_site(site: Path) -> None:
+    # The behaviour specification the project was built from is not published: the docs state
+    # the rules themselves.
+    cites = re.compile(r"\bSPEC\b|§\s*\d+")
+    assert not _offenders(site, cites, text="html")
+
+
+_EXTERNAL = re.compile(
+    r"""<script\b[^>]*\bsrc=["'](?:https?:)?//[^"']+["']"""
+    r"""|<link\b[^>]*\brel=["']stylesheet["'][^>]*\bhref=["'](?:https?:)?//[^"']+["']"""
+    r"""|<link\b[^>]*\bhref=["'](?:https?:)?//[^"']+["'][^>]*\brel=["']stylesheet["']"""
+)
+
+
+def test_the_site_loads_no_script_or_stylesheet_from_the_network(site: Path) -> None:
+    # Teams read the docs in the pits with no internet: diagrams, fonts and search work offline.
+    assert not _offenders(site, _EXTERNAL, text="html")
+
+
+def test_every_page_with_a_diagram_loads_the_vendored_mermaid(site: Path) -> None:
+    # Material fetches mermaid from a CDN unless a global `mermaid` already exists.
+    pages = [p for p in _pages(site) if 'class="mermaid"' in p.read_text(encoding="utf-8")]
+    assert len(pages) >= 3
+    for page in pages:
+        html = page.read_text(encoding="utf-8")
+        scripts = re.findall(r"""<script\b[^>]*\bsrc=["']([^"']+)["']""", html)
+        local = [s for s in scripts if s.endswith("assets/javascripts/mermaid.min.js")]
+        assert local, f"{page.relative_to(site)} has a diagram but no local mermaid script"
+        assert (page.parent / local[0]).resolve().is_file()
+
+
+def _chromium() -> str | None:
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def _rendered_dom(browser: str, page: Path, profile: Path) -> str:
+    result = subprocess.run(
+        [
+            browser,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={profile}",
+            "--virtual-time-budget=10000",
+            "--dump-dom",
+            page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    return result.stdout
+
+
+DIAGRAM_PAGES = [
+    p for p in doc_pages() if p.parent.name == "docs" and "```mermaid" in p.read_text("utf-8")
+]
+
+
+@pytest.mark.parametrize("page", DIAGRAM_PAGES, ids=[p.stem for p in DIAGRAM_PAGES])
+def test_diagrams_render_in_a_browser_with_no_network(site: Path, page: Path, tmp_path: Path) -> None:
+    """Material swaps each ``<pre class="mermaid">`` for a drawn ``<div class="mermaid">``."""
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no chromium on PATH (Debian: apt-get install -y chromium)")
+    html = site / ("" if page.stem == "index" else page.stem) / "index.html"
+    expected = html.read_text(encoding="utf-8").count('<pre class="mermaid">')
+    assert expected == page.read_text(encoding="utf-8").count("```mermaid")
+    dom = _rendered_dom(browser, html, tmp_path / "profile")
+    assert "Syntax error in text" not in dom, f"{page.name}: mermaid cannot parse a diagram"
+    assert dom.count('<pre class="mermaid">') == 0, f"{page.name}: a diagram was left as source"
+    assert dom.count('<div class="mermaid">') == expected

@@ -376,7 +376,6 @@ def test_a_failing_example_names_its_page_and_line() -> None:
     assert (Path(entry.path).name, entry.lineno + 1) == ("x.md", 7)
 
 
-
 def _imports_anyio(tree: ast.Module) -> bool:
     return any(
         isinstance(node, ast.Import) and any(alias.name == "anyio" for alias in node.names)
@@ -399,6 +398,7 @@ def test_the_first_main_on_a_page_runs_as_shown(page: Path) -> None:
     assert any(_imports_anyio(t) for t in trees[: first + 1]), (
         f"{example.where}: `import anyio` in this block (or one above it)"
     )
+
 
 # -- the API reference covers the public surface --------------------------------------------------
 
@@ -586,7 +586,9 @@ DIAGRAM_PAGES = [
 
 
 @pytest.mark.parametrize("page", DIAGRAM_PAGES, ids=[p.stem for p in DIAGRAM_PAGES])
-def test_diagrams_render_in_a_browser_with_no_network(site: Path, page: Path, tmp_path: Path) -> None:
+def test_diagrams_render_in_a_browser_with_no_network(
+    site: Path, page: Path, tmp_path: Path
+) -> None:
     """Material swaps each ``<pre class="mermaid">`` for a drawn ``<div class="mermaid">``."""
     browser = _chromium()
     if browser is None:

@@ -448,7 +448,9 @@ def _newest_source() -> float:
     for name in _SITE_SOURCES:
         path = ROOT / name
         files = path.rglob("*") if path.is_dir() else [path]
-        newest = max([newest, *(f.stat().st_mtime for f in files if f.is_file())])
+        newest = max(
+            [newest, *(f.stat().st_mtime for f in files if f.is_file() and f.suffix != ".pyc")]
+        )
     return newest
 
 
@@ -511,7 +513,7 @@ def test_no_markdown_table_is_printed_as_text(site: Path) -> None:
 def test_no_sphinx_role_is_printed_as_text(site: Path) -> None:
     # Docstrings cross-reference with [`Name`][ivy_async.Name]; a reST role shows up literally.
     role = re.compile(r":(?:py:)?(?:meth|class|func|attr|mod|exc|data|obj|const|ref):")
-    assert not _offenders(site, role, text="html")
+    assert not _offenders(site, role)
 
 
 def test_no_page_cites_a_document_outside_the_site(site: Path) -> None:
@@ -580,8 +582,9 @@ def _rendered_dom(browser: str, page: Path, profile: Path) -> str:
     return result.stdout
 
 
+_MERMAID = re.compile(r"^\s*```mermaid\s*$", re.M)
 DIAGRAM_PAGES = [
-    p for p in doc_pages() if p.parent.name == "docs" and "```mermaid" in p.read_text("utf-8")
+    p for p in doc_pages() if p.parent.name == "docs" and _MERMAID.search(p.read_text("utf-8"))
 ]
 
 
@@ -592,10 +595,13 @@ def test_diagrams_render_in_a_browser_with_no_network(
     """Material swaps each ``<pre class="mermaid">`` for a drawn ``<div class="mermaid">``."""
     browser = _chromium()
     if browser is None:
-        pytest.skip("no chromium on PATH (Debian: apt-get install -y chromium)")
+        message = "no chromium on PATH (Debian: apt-get install -y chromium)"
+        if os.environ.get("IVY_DOCS_REQUIRE_BROWSER"):  # CI sets it: a missing browser fails
+            pytest.fail(message)
+        pytest.skip(message)
     html = site / ("" if page.stem == "index" else page.stem) / "index.html"
     expected = html.read_text(encoding="utf-8").count('<pre class="mermaid">')
-    assert expected == page.read_text(encoding="utf-8").count("```mermaid")
+    assert expected == len(_MERMAID.findall(page.read_text(encoding="utf-8")))
     dom = _rendered_dom(browser, html, tmp_path / "profile")
     assert "Syntax error in text" not in dom, f"{page.name}: mermaid cannot parse a diagram"
     assert dom.count('<pre class="mermaid">') == 0, f"{page.name}: a diagram was left as source"

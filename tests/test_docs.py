@@ -8,8 +8,9 @@ The convention (also written down in docs/contributing-docs.md):
   ``anyio.run(main, backend=...)`` right after the block is executed; each page runs once per
   backend, asyncio and trio. A top-level ``anyio.run(main)`` written in the block (what a reader
   would type) is replaced by that, so ``main`` runs once, on the backend under test.
-- Opt out, rarely, for an illustrative snippet that cannot run: write the fence as
-  ````` ```python skip `````, or put ``<!-- no-test -->`` on the line before the fence.
+- Opt out, rarely, for an illustrative snippet that cannot run: put ``<!-- no-test -->`` on the
+  line before the fence. (Words after the language, as in ````` ```python skip `````, break the
+  site's rendering of the block; a test below rejects them.)
 - Examples check themselves with ``assert``; an example that only prints proves little.
 - A block titled like a pytest file (````` ```python title="test_arm.py" `````, or
   ``conftest.py``) is not executed in the page: the page's titled blocks are written to a fresh
@@ -102,7 +103,7 @@ def extract_examples(path: Path, text: str | None = None) -> list[Example]:
                 for ln in lines[start:end]
             ]
             before = lines[i - 1].strip() if i > 0 else ""
-            skip = "skip" in words[1:] or before == NO_TEST
+            skip = before == NO_TEST
             title = titled.group(1) if titled else None
             examples.append(Example(path, start + 1, "\n".join(body) + "\n", skip, title))
         i = end + 1
@@ -268,9 +269,58 @@ def test_pytest_files_run_in_their_own_directory(tmp_path: Path) -> None:
     assert "1 passed" in result.stdout
 
 
-def test_extractor_honours_both_opt_outs() -> None:
-    text = "```python skip\nimport nothing_here\n```\n<!-- no-test -->\n```python\n...\n```\n"
-    assert [e.skip for e in extract_examples(ROOT / "README.md", text)] == [True, True]
+def test_extractor_honours_the_opt_out() -> None:
+    text = "<!-- no-test -->\n```python\nimport nothing_here\n```\n```python\nx = 1\n```\n"
+    assert [e.skip for e in extract_examples(ROOT / "README.md", text)] == [True, False]
+
+
+_OPTION = re.compile(r"""\b[\w-]+=("[^"]*"|'[^']*'|\S+)""")
+
+
+def unrenderable_fences(text: str) -> list[tuple[int, str]]:
+    """Fences whose info string the site's Markdown (pymdownx.superfences) does not take as code.
+
+    After the language only ``key="value"`` options (``title=``, ``hl_lines=``...) may follow, or
+    the whole info may be an attribute list ``{.python ...}``; a bare word (```` ```python skip
+    ````) makes the fence plain text, and the code after it turns into paragraphs.
+    """
+    bad: list[tuple[int, str]] = []
+    inside: str | None = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        opened = _FENCE_OPEN.match(line)
+        if inside is not None:
+            if opened is not None and opened["fence"].startswith(inside) and not opened["info"]:
+                inside = None
+            continue
+        if opened is None:
+            continue
+        inside = opened["fence"]
+        info = opened["info"].strip()
+        if info.startswith("{"):
+            continue
+        if len(_OPTION.sub(" ", info).split()) > 1:
+            bad.append((number, line.strip()))
+    return bad
+
+
+def test_the_fence_checker_finds_bare_words_after_the_language() -> None:
+    text = (
+        '```python title="arm.py" hl_lines="2"\nx = 1\n```\n'
+        "```python skip\ny = 2\n```\n"
+        "```{.python .no-copy}\nz = 3\n```\n"
+        "````markdown\n```python skip\n```\n````\n"
+    )
+    assert unrenderable_fences(text) == [(4, "```python skip")]
+
+
+@pytest.mark.parametrize("page", doc_pages(), ids=[str(p.relative_to(ROOT)) for p in doc_pages()])
+def test_every_fence_renders_as_code(page: Path) -> None:
+    bad = unrenderable_fences(page.read_text(encoding="utf-8"))
+    assert not bad, (
+        f"{page.relative_to(ROOT)}: these fences would print as text on the site (only "
+        f'key="value" options may follow the language; to keep an example from running, put '
+        f"{NO_TEST} on the line before the fence): {bad}"
+    )
 
 
 def test_extractor_dedents_fences_inside_admonitions() -> None:
@@ -326,6 +376,30 @@ def test_a_failing_example_names_its_page_and_line() -> None:
     assert (Path(entry.path).name, entry.lineno + 1) == ("x.md", 7)
 
 
+def _imports_anyio(tree: ast.Module) -> bool:
+    return any(
+        isinstance(node, ast.Import) and any(alias.name == "anyio" for alias in node.names)
+        for node in tree.body
+    )
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
+def test_the_first_main_on_a_page_runs_as_shown(page: Path) -> None:
+    """A reader copies the first example that does something: it must say how it is run."""
+    examples = [e for e in extract_examples(page) if not e.skip and not e.is_pytest_file]
+    trees = [ast.parse(e.code) for e in examples]
+    first = next((i for i, tree in enumerate(trees) if _defines_async_main(tree)), None)
+    if first is None:
+        return
+    example, tree = examples[first], trees[first]
+    assert any(_is_anyio_run_main(node) for node in tree.body), (
+        f"{example.where}: end the page's first `async def main()` block with `anyio.run(main)`"
+    )
+    assert any(_imports_anyio(t) for t in trees[: first + 1]), (
+        f"{example.where}: `import anyio` in this block (or one above it)"
+    )
+
+
 # -- the API reference covers the public surface --------------------------------------------------
 
 PUBLIC_MODULES = ("testing", "sync", "events", "trace", "gamepad", "live", "nt")
@@ -357,3 +431,178 @@ def test_every_public_name_is_in_the_api_reference() -> None:
         "add `::: <name>` for these to a page in docs/api/ (and the page to mkdocs.yml): "
         + ", ".join(missing)
     )
+
+
+# -- the built site -------------------------------------------------------------------------------
+#
+# `mkdocs build --strict` fails on broken links and bad docstrings, but not on Markdown that
+# renders wrong. These tests read the HTML it writes. They use `site/` when it is newer than every
+# source (CI runs `make docs` first), else build the site into a temporary directory; without the
+# docs extra (`make docs` installs it) they are skipped.
+
+_SITE_SOURCES = ("docs", "ivy_async", "mkdocs.yml", "CHANGELOG.md")
+
+
+def _newest_source() -> float:
+    newest = 0.0
+    for name in _SITE_SOURCES:
+        path = ROOT / name
+        files = path.rglob("*") if path.is_dir() else [path]
+        newest = max(
+            [newest, *(f.stat().st_mtime for f in files if f.is_file() and f.suffix != ".pyc")]
+        )
+    return newest
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    built = ROOT / "site" / "index.html"
+    if built.exists() and built.stat().st_mtime >= _newest_source():
+        return built.parent
+    pytest.importorskip("mkdocs", reason="the docs extra is not installed (make docs)")
+    pytest.importorskip("material", reason="the docs extra is not installed (make docs)")
+    target = tmp_path_factory.mktemp("site")
+    result = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet", "--site-dir", str(target)],
+        cwd=ROOT,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert result.returncode == 0, f"mkdocs build --strict failed:\n{result.stderr}"
+    return target
+
+
+def _pages(site: Path) -> list[Path]:
+    pages = sorted(site.rglob("*.html"))
+    assert len(pages) > 20, f"only {len(pages)} pages in {site}"
+    return pages
+
+
+_CODE = re.compile(r"<(pre|code)\b.*?</\1>", re.S)
+_TAG = re.compile(r"<[^>]+>")
+
+
+def _prose(html: str) -> str:
+    """The text of a page outside code, scripts and styles (what a reader sees as prose)."""
+    html = re.sub(r"<(script|style)\b.*?</\1>", " ", html, flags=re.S)
+    return _TAG.sub(" ", _CODE.sub(" ", html))
+
+
+def _offenders(site: Path, pattern: re.Pattern[str], text: str = "prose") -> dict[str, list[str]]:
+    found: dict[str, list[str]] = {}
+    for page in _pages(site):
+        html = page.read_text(encoding="utf-8")
+        hits = pattern.findall(_prose(html) if text == "prose" else html)
+        if hits:
+            found[str(page.relative_to(site))] = sorted(set(hits))[:5]
+    return found
+
+
+def test_no_code_fence_is_printed_as_text(site: Path) -> None:
+    # A fence Markdown did not take as code leaves its ``` (or ~~~) in the prose.
+    assert not _offenders(site, re.compile(r"`{3,}[^`\s]*|~{3,}\w*"))
+
+
+def test_no_markdown_table_is_printed_as_text(site: Path) -> None:
+    assert not _offenders(site, re.compile(r"\|\s*:?-{3,}:?\s*\|"))
+
+
+def test_no_sphinx_role_is_printed_as_text(site: Path) -> None:
+    # Docstrings cross-reference with [`Name`][ivy_async.Name]; a reST role shows up literally.
+    role = re.compile(r":(?:py:)?(?:meth|class|func|attr|mod|exc|data|obj|const|ref):")
+    assert not _offenders(site, role)
+
+
+def test_no_page_cites_a_document_outside_the_site(site: Path) -> None:
+    # The behaviour specification the project was built from is not published: the docs state
+    # the rules themselves.
+    cites = re.compile(r"\bSPEC\b|§\s*\d+")
+    assert not _offenders(site, cites, text="html")
+
+
+_EXTERNAL = re.compile(
+    r"""<script\b[^>]*\bsrc=["'](?:https?:)?//[^"']+["']"""
+    r"""|<link\b[^>]*\brel=["']stylesheet["'][^>]*\bhref=["'](?:https?:)?//[^"']+["']"""
+    r"""|<link\b[^>]*\bhref=["'](?:https?:)?//[^"']+["'][^>]*\brel=["']stylesheet["']"""
+)
+
+
+def test_the_site_loads_no_script_or_stylesheet_from_the_network(site: Path) -> None:
+    # Teams read the docs in the pits with no internet: diagrams, fonts and search work offline.
+    assert not _offenders(site, _EXTERNAL, text="html")
+
+
+def test_every_page_with_a_diagram_loads_the_vendored_mermaid(site: Path) -> None:
+    # Material fetches mermaid from a CDN unless a global `mermaid` already exists.
+    pages = [p for p in _pages(site) if 'class="mermaid"' in p.read_text(encoding="utf-8")]
+    assert len(pages) >= 3
+    for page in pages:
+        html = page.read_text(encoding="utf-8")
+        scripts = re.findall(r"""<script\b[^>]*\bsrc=["']([^"']+)["']""", html)
+        local = [s for s in scripts if s.endswith("assets/javascripts/mermaid.min.js")]
+        assert local, f"{page.relative_to(site)} has a diagram but no local mermaid script"
+        assert (page.parent / local[0]).resolve().is_file()
+
+
+def _chromium() -> str | None:
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def _rendered_dom(browser: str, page: Path, profile: Path) -> str:
+    result = subprocess.run(
+        [
+            browser,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={profile}",
+            "--virtual-time-budget=10000",
+            "--dump-dom",
+            page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    return result.stdout
+
+
+_MERMAID = re.compile(r"^\s*```mermaid\s*$", re.M)
+DIAGRAM_PAGES = [
+    p for p in doc_pages() if p.parent.name == "docs" and _MERMAID.search(p.read_text("utf-8"))
+]
+
+
+@pytest.mark.parametrize("page", DIAGRAM_PAGES, ids=[p.stem for p in DIAGRAM_PAGES])
+def test_diagrams_render_in_a_browser_with_no_network(
+    site: Path, page: Path, tmp_path: Path
+) -> None:
+    """Material swaps each ``<pre class="mermaid">`` for a drawn ``<div class="mermaid">``."""
+    browser = _chromium()
+    if browser is None:
+        message = "no chromium on PATH (Debian: apt-get install -y chromium)"
+        if os.environ.get("IVY_DOCS_REQUIRE_BROWSER"):  # CI sets it: a missing browser fails
+            pytest.fail(message)
+        pytest.skip(message)
+    html = site / ("" if page.stem == "index" else page.stem) / "index.html"
+    expected = html.read_text(encoding="utf-8").count('<pre class="mermaid">')
+    assert expected == len(_MERMAID.findall(page.read_text(encoding="utf-8")))
+    dom = _rendered_dom(browser, html, tmp_path / "profile")
+    assert "Syntax error in text" not in dom, f"{page.name}: mermaid cannot parse a diagram"
+    assert dom.count('<pre class="mermaid">') == 0, f"{page.name}: a diagram was left as source"
+    assert dom.count('<div class="mermaid">') == expected

@@ -250,10 +250,11 @@ class Mirror:
     def _put_clocks(self, now: float) -> None:
         sched = self._sched
         self._put("time", "double", now, now)
-        self._put("ticks/count", "int", sched._tick_count, now)
-        self._put("ticks/overruns", "int", sched._overruns, now)
-        self._put("ticks/last_ms", "double", sched._tick_last * 1e3, now)
-        self._put("ticks/max_ms", "double", sched._tick_max * 1e3, now)
+        ticks = sched.statistics().ticks
+        self._put("ticks/count", "int", ticks.count, now)
+        self._put("ticks/overruns", "int", ticks.overruns, now)
+        self._put("ticks/last_ms", "double", ticks.last * 1e3, now)
+        self._put("ticks/max_ms", "double", ticks.max * 1e3, now)
 
     def _full_update(self, snap: Snapshot, now: float) -> None:
         runs = snap.runs

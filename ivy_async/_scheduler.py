@@ -75,7 +75,7 @@ from ._events import (
 )
 from ._park import TickGate, Timers
 from ._run import Run
-from ._snapshot import Snapshot, take_snapshot
+from ._snapshot import SchedulerStatistics, Snapshot, TickStatistics, take_snapshot
 from ._validate import check_seconds, user_location
 
 __all__ = ["Scheduler", "current_scheduler"]  # the latter re-exported from _current
@@ -394,7 +394,49 @@ class Scheduler:
 
     def snapshot(self) -> Snapshot:
         """A frozen picture of now: who runs, waits and holds what, and the tick statistics."""
-        return take_snapshot(self)
+        return take_snapshot(self.time, list(self._live.values()), self._arbiter, self._ticks())
+
+    def statistics(self) -> SchedulerStatistics:
+        """Counts of now, for dashboards and tests: ticks, runs, tables and owed work.
+
+        >>> await sched.settle()                            # doctest: +SKIP
+        >>> sched.statistics().owed
+        0
+        """
+        running = suspended = queued = 0
+        for run in self._live.values():
+            state = run.state
+            if state is RunState.RUNNING:
+                running += 1
+            elif state is RunState.SUSPENDED:
+                suspended += 1
+            else:
+                queued += 1
+        tables = self._timers.table_sizes()
+        return SchedulerStatistics(
+            ticks=self._ticks(),
+            running=running,
+            suspended=suspended,
+            queued=queued,
+            held=len(self._arbiter.owner),
+            owed=self._busy,
+            stepped=len(self._step_active),
+            parked=len(self._gate),
+            sleeping=tables["timers"],
+            predicates=tables["predicates"],
+            jobs=len(self._jobs),
+        )
+
+    def _ticks(self) -> TickStatistics:
+        count = self._tick_count
+        return TickStatistics(
+            count=count,
+            last=self._tick_last,
+            mean=self._tick_total / count if count else 0.0,
+            max=self._tick_max,
+            overruns=self._overruns,
+            period=self._period,
+        )
 
     async def settle(self) -> None:
         """Return once every effect of the calls made so far has taken effect.

@@ -22,9 +22,9 @@ from ._enums import RunState
 from ._events import requirement_label
 
 if TYPE_CHECKING:
+    from ._arbiter import Arbiter
     from ._command import Activation
     from ._run import Run
-    from ._scheduler import Scheduler
 
 __all__ = [
     "FrameSnapshot",
@@ -110,6 +110,36 @@ class TickStatistics:
 
 
 @dataclass(frozen=True)
+class SchedulerStatistics:
+    """What ``sched.statistics()`` returns: counts of now, cheap to take (no per-run records).
+
+    >>> stats = sched.statistics()                      # doctest: +SKIP
+    >>> stats.owed == 0 and stats.ticks.overruns == 0   # settled, and keeping its period
+    True
+    """
+
+    ticks: TickStatistics
+    running: int
+    """Runs that hold their requirements now."""
+    suspended: int
+    queued: int
+    held: int
+    """Requirements held by a running run."""
+    owed: int
+    """Work still owed before the scheduler is quiet: 0 once ``settle()`` has returned."""
+    stepped: int
+    """Step programs (built commands, utilities) stepped at every tick."""
+    parked: int
+    """Bodies parked at ``ctx.tick()``."""
+    sleeping: int
+    """Timer entries (``ctx.sleep``, built commands waiting for a deadline)."""
+    predicates: int
+    """Pending ``ctx.wait_until`` predicates, evaluated at every tick."""
+    jobs: int
+    """Consequences of decisions not yet carried out."""
+
+
+@dataclass(frozen=True)
 class Snapshot:
     """What ``sched.snapshot()`` returns.
 
@@ -142,12 +172,11 @@ class Snapshot:
         return None
 
 
-def take_snapshot(sched: Scheduler) -> Snapshot:
-    now = sched.time
-    arbiter = sched._arbiter
-    running = tuple(
-        _run_snapshot(run, now) for run in sched._live.values() if run.state is RunState.RUNNING
-    )
+def take_snapshot(
+    now: float, live: Iterable[Run], arbiter: Arbiter, ticks: TickStatistics
+) -> Snapshot:
+    """A snapshot of ``live`` runs and ``arbiter``'s tables at ``now`` (fed by the scheduler)."""
+    running = tuple(_run_snapshot(run, now) for run in live if run.state is RunState.RUNNING)
     waiting = arbiter.waiting()
     suspended = tuple(_run_snapshot(r, now) for r in waiting if r.state is RunState.SUSPENDED)
     queued = tuple(_run_snapshot(r, now) for r in waiting if r.state is RunState.QUEUED)
@@ -171,15 +200,6 @@ def take_snapshot(sched: Scheduler) -> Snapshot:
             for req in reqs
         ),
         key=lambda r: r.label,
-    )
-    count = sched._tick_count
-    ticks = TickStatistics(
-        count=count,
-        last=sched._tick_last,
-        mean=sched._tick_total / count if count else 0.0,
-        max=sched._tick_max,
-        overruns=sched._overruns,
-        period=sched._period,
     )
     return Snapshot(now, running, suspended, queued, tuple(requirements), ticks)
 

@@ -29,6 +29,7 @@ from ._events import requirement_label as requirement_label
 from ._snapshot import FrameSnapshot as FrameSnapshot
 from ._snapshot import RequirementSnapshot as RequirementSnapshot
 from ._snapshot import RunSnapshot as RunSnapshot
+from ._snapshot import SchedulerStatistics as SchedulerStatistics
 from ._snapshot import Snapshot as Snapshot
 from ._snapshot import TickStatistics as TickStatistics
 
@@ -47,6 +48,7 @@ __all__ = (
     "Resumed",
     "RunSnapshot",
     "Scheduled",
+    "SchedulerStatistics",
     "Snapshot",
     "Started",
     "Subscriber",

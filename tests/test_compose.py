@@ -134,7 +134,7 @@ async def test_three_instants_in_sequence_complete_in_one_start_segment(sched: S
     await sched.settle()
     assert run.state is RunState.FINISHED
     assert seen == ["f", "g", "h"]
-    assert sched._tick_count == 0
+    assert sched.statistics().ticks.count == 0
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -162,7 +162,7 @@ async def test_coroutine_returning_without_awaiting_ends_in_the_start_segment(
         run = sched.schedule(cmd)
         await sched.settle()
         assert run.state is RunState.FINISHED, cmd.name
-    assert sched._tick_count == 0
+    assert sched.statistics().ticks.count == 0
     assert ends(log, "alone") == ends(log, "a") == ends(log, "d") == ["end NATURALLY"]
 
 
@@ -323,7 +323,7 @@ async def test_a_waiting_step_sequence_costs_nothing_per_tick(
     seen: list[float] = []
     run = sched.schedule(sequential(wait(1.0), instant(lambda: seen.append(clock.now()))))
     await sched.settle()
-    assert run not in sched._step_active  # parked on the timer heap, not stepped every tick
+    assert sched.statistics().stepped == 0  # parked on the timer heap, not stepped every tick
     for _ in range(4):
         clock.advance(0.5)
         await sched.tick()
@@ -679,7 +679,7 @@ def test_repeat_refuses_a_bad_count() -> None:
 
 async def test_loop_of_an_instant_runs_it_once_per_tick(sched: Scheduler) -> None:
     seen: list[int] = []
-    run = sched.schedule(loop(instant(lambda: seen.append(sched._tick_count))))
+    run = sched.schedule(loop(instant(lambda: seen.append(sched.statistics().ticks.count))))
     await sched.settle()
     for _ in range(3):
         await sched.tick()
@@ -1023,7 +1023,7 @@ async def test_a_step_group_of_waits_sleeps_until_the_earliest_deadline(
 ) -> None:
     run = sched.schedule(parallel(wait(2.0), wait(1.0)))
     await sched.settle()
-    assert run not in sched._step_active
+    assert sched.statistics().stepped == 0
     assert run._wake_at == 1.0
     clock.advance(1.0)
     await sched.tick()

@@ -138,7 +138,7 @@ async def test_cancelling_one_sleeper_leaves_the_other_sleepers(
     await sched.tick()
     assert log.of("c") == ["woke", "end NATURALLY"]
     assert a.state is RunState.FINISHED
-    assert sched._timers.table_sizes()["timers"] == 0
+    assert sched.statistics().sleeping == 0
 
 
 async def test_cancel_all_of_many_parked_runs_ends_each_once() -> None:

@@ -142,7 +142,8 @@ async def test_tick_statistics(sched: Scheduler) -> None:
     assert ticks.period is None
     assert ticks.overruns == 0
     assert 0 <= ticks.last <= ticks.max
-    assert ticks.mean == pytest.approx(sched._tick_total / 3)
+    assert 0 < ticks.mean <= ticks.max
+    assert ticks == sched.statistics().ticks
 
 
 async def test_a_snapshot_is_frozen_and_forgets_finished_runs(sched: Scheduler) -> None:

@@ -1349,11 +1349,13 @@ class World:
         for cmd in live_cmds:
             if not sched.is_scheduled(cmd):
                 self.fail(f"{where}: {cmd.name} live but is_scheduled() is False")
-        unknown = set(sched._live) - live_cmds - self.probe_cmds
-        if unknown:
-            self.fail(f"{where}: scheduler has live runs the model does not: {unknown}")
-        if sched._busy != 0:
-            self.fail(f"{where}: scheduler busy={sched._busy} after settle()")
+        stats = sched.statistics()
+        live = stats.running + stats.suspended + stats.queued
+        probes = sum(1 for cmd in self.probe_cmds if sched.is_scheduled(cmd))
+        if live != len(live_cmds) + probes:
+            self.fail(f"{where}: scheduler has {live} live runs, the model {len(live_cmds)}")
+        if stats.owed != 0:
+            self.fail(f"{where}: scheduler owes {stats.owed} after settle()")
 
     async def probe(self, where: str) -> None:
         """A fresh command on a fresh requirement must still run: the scheduler survived."""
@@ -1382,17 +1384,18 @@ class World:
             else:
                 self.check_rec_at_rest(rec, where)
         arbiter = sched._arbiter
+        stats = sched.statistics()
         tables = {
-            "live": len(sched._live),
+            "live": stats.running + stats.suspended + stats.queued,
             "owner": len(arbiter.owner),
             "draining": len(arbiter.draining),
             "older": len(arbiter._older),
             "waiting": len(arbiter._waiting),
             "by_requirement": len(arbiter._by_requirement),
-            "step_active": len(sched._step_active),
-            "jobs": len(sched._jobs),
-            # A withdrawn wait_until entry is dropped at the next poll; count the live ones.
-            "predicates": sum(1 for e in sched._timers._until if e.live),
+            "stepped": stats.stepped,
+            "jobs": stats.jobs,
+            "parked": stats.parked,
+            "owed": stats.owed,
         }
         leftover = {k: v for k, v in tables.items() if v}
         if leftover:

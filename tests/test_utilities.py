@@ -63,7 +63,7 @@ async def test_instant_calls_its_function_in_the_start_segment_and_finishes(
     await sched.settle()
     assert seen == ["x"]
     assert run.state is RunState.FINISHED
-    assert sched._tick_count == 0
+    assert sched.statistics().ticks.count == 0
 
 
 async def test_infinite_calls_its_function_at_every_tick_not_in_its_start(
@@ -168,7 +168,7 @@ async def test_wait_ms_counts_milliseconds(sched: Scheduler, clock: VirtualClock
 async def test_a_waiting_wait_costs_nothing_per_tick(sched: Scheduler) -> None:
     run = sched.schedule(wait(10))
     await sched.settle()
-    assert run not in sched._step_active  # on the timer heap: no step at each tick
+    assert sched.statistics().stepped == 0  # on the timer heap: no step at each tick
     assert run._wake_at == 10
 
 
@@ -240,7 +240,7 @@ async def test_on_interrupt_fires_when_interrupted(sched: Scheduler) -> None:
     run = sched.schedule(on_interrupt(lambda: seen.append("stop motors")))
     await sched.tick()
     assert seen == []
-    assert run not in sched._step_active  # runs forever at no cost per tick
+    assert sched.statistics().stepped == 0  # runs forever at no cost per tick
     run.cancel()
     await sched.settle()
     assert seen == ["stop motors"]

@@ -45,6 +45,7 @@ from typing import Any
 
 import anyio
 import anyio.lowlevel
+import hypothesis
 import pytest
 from hypothesis import event, given, note, settings
 from hypothesis import strategies as st
@@ -57,6 +58,7 @@ from ivy_async import (
     Context,
     EndCondition,
     InterruptedBehavior,
+    IvyError,
     Run,
     RunState,
     Scheduler,
@@ -241,7 +243,7 @@ class Burst:
 class Shutdown:
     """Leave ``async with Scheduler()`` right after ``burst`` (so possibly mid-handover)."""
 
-    mode: str  # normal | raise | cancel
+    mode: str  # normal | raise | cancel | interrupt (a base exception raised by a command)
     burst: tuple[Decision, ...]
 
 
@@ -256,6 +258,7 @@ _plain_steps = st.one_of(
     st.builds(Step, st.just("foreign"), st.integers(0, 1)),
     st.just(Step("block")),
     st.just(Step("raise")),
+    st.just(Step("tick inside")),
     st.builds(Step, st.just("cancel"), st.integers(0, 7)),
 )
 _FAULTS = (None, None, None, None, "raise", "hang", "block", "cancel", "self")
@@ -385,7 +388,7 @@ operations: st.SearchStrategy[Op] = st.one_of(
     _burst,
     st.builds(
         Shutdown,
-        st.sampled_from(["normal", "raise", "cancel"]),
+        st.sampled_from(["normal", "raise", "cancel", "interrupt"]),
         st.lists(decisions, max_size=3).map(tuple),
     ),
 )
@@ -428,7 +431,7 @@ suspension_operations: st.SearchStrategy[Op] = st.one_of(
     st.builds(Burst, st.lists(_s_decisions, min_size=2, max_size=4).map(tuple)),
     st.builds(
         Shutdown,
-        st.sampled_from(["normal", "raise", "cancel"]),
+        st.sampled_from(["normal", "raise", "cancel", "interrupt"]),
         st.lists(_s_decisions, max_size=3).map(tuple),
     ),
 )
@@ -689,6 +692,16 @@ class World:
             time.sleep(BLOCK)
         elif kind == "raise":
             raise self_fault(self, f"{name}: body raised")
+        elif kind == "tick inside":
+            # A call from the wrong place fails at once, in the caller: like any failure.
+            try:
+                await ctx.scheduler.tick()
+            except IvyError as exc:
+                if "inside command" not in str(exc):
+                    self.fail(f"{name}: a tick from inside was refused unclearly: {exc}")
+                hypothesis.event("a tick from inside a command was refused")
+                raise self_fault(self, f"{name}: tick from inside refused") from exc
+            self.fail(f"{name}: a tick from inside a command was not refused")
         elif kind == "cancel":
             self.cancel_from(int(step.arg), f"{name} body")
         elif kind == "schedule" and self.spend():
@@ -1496,6 +1509,9 @@ async def run_segment(world: World, ops: list[Op], start: int) -> int:
                         if op.mode == "raise":
                             world.closing = True
                             raise Shut()
+                        if op.mode == "interrupt":
+                            await interrupt(world, sched, where)
+                            break
                         if op.mode == "cancel":
                             # Delivering the cancellation lets other tasks run first: those
                             # may legitimately still begin, so "closing" is not set here.
@@ -1519,6 +1535,31 @@ async def run_segment(world: World, ops: list[Op], start: int) -> int:
     world.check_after_shutdown(sched, f"after shutdown at step {index - 1}")
     world.assert_clean(f"shutdown at step {index - 1}")
     return index
+
+
+class Interrupt(BaseException):
+    """Ctrl+C in miniature: a base exception of the scenario's own."""
+
+
+async def interrupt(world: World, sched: Scheduler, where: str) -> None:
+    """A command raises a base exception: everything ends, and it leaves ``settle()``."""
+    await sched.settle()  # the burst's effects first: from here on nothing may begin
+    world.check_quiet(where)
+    world.closing = True
+    raised = Interrupt()
+
+    async def interrupter(ctx: Context) -> None:
+        raise raised
+
+    sched.schedule(Command(interrupter, name="interrupter"))
+    hypothesis.event("a base exception stopped the scheduler")
+    try:
+        await sched.settle()
+    except Interrupt as exc:
+        if exc is not raised:
+            world.fail(f"{where}: a different base exception left settle(): {exc!r}")
+    else:
+        world.fail(f"{where}: the base exception raised by a command did not leave settle()")
 
 
 async def run_scenario(ops: list[Op]) -> World:

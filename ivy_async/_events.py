@@ -236,6 +236,24 @@ class TickOverrun(Event):
         )
 
 
+@dataclass(frozen=True)
+class ClockStep(Event):
+    """The scheduler's clock stepped back, or jumped forward by more than a period.
+
+    ``step`` is in seconds: negative when the clock went back (the periodic loop re-anchored its
+    grid on the new time instead of waiting out the step), positive when it went forward (the
+    loop skipped the missed ticks instead of running them back to back). A forward step may
+    also be a wake-up that came that late.
+    """
+
+    step: float = 0.0
+
+    def __str__(self) -> str:
+        if self.step < 0:
+            return f"clock stepped back {-self.step:.3f} s: the periodic loop re-anchored"
+        return f"clock jumped forward {self.step:.3f} s: the periodic loop skipped the ticks missed"
+
+
 def _shared(run: Run | None, by: Run) -> str:
     shared = (frozenset() if run is None else run.requires) & by.requires
     return ", ".join(sorted(requirement_label(r) for r in shared)) or "?"
@@ -268,9 +286,13 @@ class EventBus:
     >>> unsubscribe()                                           # doctest: +SKIP
     """
 
-    __slots__ = ("_closed", "_delivering", "_streams", "_subscribers")
+    __slots__ = ("_closed", "_delivering", "_on_fatal", "_streams", "_subscribers")
 
-    def __init__(self) -> None:
+    def __init__(self, on_fatal: Callable[[BaseException], None] | None = None) -> None:
+        # Called with a KeyboardInterrupt (or other BaseException) a subscriber raised: the
+        # scheduler stops the program in order instead of the exception tearing through the
+        # decision that emitted the event.
+        self._on_fatal = on_fatal
         self._subscribers: list[tuple[Subscriber, tuple[type[Event], ...]]] = []
         self._streams: list[EventStream] = []
         self._closed = False
@@ -344,6 +366,11 @@ class EventBus:
                 logger.exception("event subscriber %r raised; unsubscribed", callback)
                 if entry in self._subscribers:
                     self._subscribers.remove(entry)
+            except BaseException as exc:  # Ctrl+C in a subscriber stops the program
+                on_fatal = self._on_fatal
+                if on_fatal is None:
+                    raise
+                on_fatal(exc)
 
     def close(self) -> None:
         """End every stream (after the events it holds); the scheduler calls this at shutdown."""

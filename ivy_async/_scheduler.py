@@ -31,6 +31,7 @@ import contextvars
 import inspect
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import Awaitable, Callable, Hashable
 from time import perf_counter
@@ -44,7 +45,9 @@ import anyio.lowlevel
 from ._arbiter import Arbiter, Verdict
 from ._bindings import Binding, wiring
 from ._clock import Clock, MonotonicClock
-from ._command import Command
+from ._command import Command, check_command
+from ._context import Context
+from ._current import Inside, closed, current_scheduler, inside, opened, scheduler_var
 from ._driver import Strand, drive
 from ._enums import EndCondition, InterruptedBehavior, RunState
 from ._errors import (
@@ -55,6 +58,7 @@ from ._errors import (
     SchedulerNotRunningError,
 )
 from ._events import (
+    ClockStep,
     Ended,
     EventBus,
     Failed,
@@ -71,10 +75,10 @@ from ._events import (
 )
 from ._park import TickGate, Timers
 from ._run import Run
-from ._snapshot import Snapshot, take_snapshot
-from ._validate import check_command, check_seconds, user_location
+from ._snapshot import SchedulerStatistics, Snapshot, TickStatistics, take_snapshot
+from ._validate import check_seconds, user_location
 
-__all__ = ["Scheduler", "current_scheduler"]
+__all__ = ["Scheduler", "current_scheduler"]  # the latter re-exported from _current
 
 logger = logging.getLogger("ivy_async")
 
@@ -82,22 +86,6 @@ logger = logging.getLogger("ivy_async")
 # in the same line cancelled it, say), the ones not yet begun are skipped: only its terminal end
 # follows.
 _PASSING = frozenset({"suspend", "resume", "end(SUSPENDED)"})
-
-_current: contextvars.ContextVar[Scheduler | None] = contextvars.ContextVar(
-    "ivy_async_scheduler", default=None
-)
-
-
-def current_scheduler() -> Scheduler:
-    """The scheduler of the ``async with Scheduler()`` block this task runs in."""
-    sched = _current.get()
-    if sched is None or not sched._open:
-        raise SchedulerNotRunningError(
-            "no ivy_async scheduler is running in this task; use `async with Scheduler() as "
-            "sched:` around the code that schedules commands"
-        )
-    return sched
-
 
 Job = Callable[..., None]
 
@@ -144,7 +132,7 @@ class Scheduler:
         self._clock = clock
         self._hook_timeout = check_seconds(hook_timeout, "Scheduler", "hook_timeout")
         self._propagate = bool(propagate_failures)
-        self.events = EventBus()
+        self.events = EventBus(on_fatal=self._abort)
         """Subscribe to typed events: ``sched.events.subscribe(print)``."""
 
         self._arbiter = Arbiter()
@@ -155,6 +143,7 @@ class Scheduler:
         self._jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
         self._busy = 0
         self._quiet_events: list[anyio.Event] = []
+        self._body_settlers: list[tuple[Strand, anyio.Event, bool]] = []
         self._reactor_idle: anyio.Event | None = None
         self._freed: list[Hashable] = []
         self._in_step = False
@@ -175,6 +164,14 @@ class Scheduler:
         self._slowest: list[tuple[float, str]] = []
         self._cancelled_exc: type[BaseException] = BaseException
         self._pre_tick: list[Callable[[], None]] = []
+        # A KeyboardInterrupt, SystemExit or other BaseException raised in user code stops the
+        # program (see _abort): the first one, whether a host call has raised it yet, and how
+        # many host calls (tick, settle, the exit) are waiting to.
+        self._fatal: BaseException | None = None
+        self._fatal_delivered = False
+        self._host_calls = 0
+        self._last_time = 0.0
+        self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -182,11 +179,13 @@ class Scheduler:
         if self._used:
             raise SchedulerNotRunningError("a Scheduler can be entered only once; make a new one")
         self._used = True
+        self._thread = threading.get_ident()
         self._cancelled_exc = anyio.get_cancelled_exc_class()
         self._tg = anyio.create_task_group()
         await self._tg.__aenter__()
         self._open = True
-        self._token = _current.set(self)
+        opened(self)
+        self._token = scheduler_var.set(self)
         self._tg.start_soon(self._reactor, name="ivy_async reactor")
         if self._period is not None:
             self._loop_scope = anyio.CancelScope()
@@ -200,16 +199,25 @@ class Scheduler:
         tb: TracebackType | None,
     ) -> bool:
         assert self._tg is not None
+        self._host_calls += 1
         try:
             with anyio.CancelScope(shield=True):
                 await self._shutdown()
         finally:
             self._open = False
+            closed(self)
             self.events.close()  # every run has ended: event streams end too
             self._tg.cancel_scope.cancel()
             await self._tg.__aexit__(None, None, None)
             if self._token is not None:
-                _current.reset(self._token)
+                scheduler_var.reset(self._token)
+        fatal = self._fatal
+        if fatal is not None and not self._fatal_delivered:
+            # Raised in user code while the host was elsewhere (it was cancelled to get here, or
+            # it left the block normally): the exception leaves the block unchanged.
+            self._fatal_delivered = True
+            if exc is not fatal:
+                raise fatal
         if exc is None and self._failures:
             self._raise_failure()
         return False
@@ -219,7 +227,7 @@ class Scheduler:
         self._closing = True
         if self._loop_scope is not None:
             self._loop_scope.cancel()
-        self.cancel_all()
+        self._cancel_everything()
         while True:
             self._drain_jobs()
             if self._busy == 0:
@@ -235,15 +243,38 @@ class Scheduler:
                 f"Scheduler.{what}: the scheduler {state}; use it inside "
                 "`async with Scheduler() as sched:`"
             )
+        if threading.get_ident() != self._thread:
+            raise self._wrong_thread(what)
         if self.events._delivering:
             raise reentry_error(what)
+
+    def _check_thread(self, what: str) -> None:
+        if threading.get_ident() != self._thread:
+            raise self._wrong_thread(what)
+
+    def _wrong_thread(self, what: str) -> IvyError:
+        return IvyError(
+            f"Scheduler.{what}: called from thread {threading.current_thread().name!r}, but "
+            "this scheduler belongs to its event loop's thread; from another thread, go through "
+            f"the loop (anyio.from_thread.run_sync(sched.{what}, ...) in a thread started by "
+            "anyio.to_thread), or drive commands from a plain thread with ivy_async.sync."
+            "SyncScheduler"
+        )
 
     # -- public operations -----------------------------------------------------------------------
 
     @property
     def time(self) -> float:
         """The scheduler's clock, in seconds."""
-        return self._clock.now()
+        try:
+            now = self._clock.now()
+        except BaseException as exc:
+            if isinstance(exc, (Exception, self._cancelled_exc)):
+                raise
+            self._abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
+            return self._last_time
+        self._last_time = now
+        return now
 
     @property
     def clock(self) -> Clock:
@@ -320,6 +351,9 @@ class Scheduler:
     def cancel_all(self) -> None:
         """End every live run at once; no waiter starts or resumes because of it."""
         self._check_open("cancel_all")
+        self._cancel_everything()
+
+    def _cancel_everything(self) -> None:
         runs = list(self._live.values())
         for run in runs:
             if run.state is RunState.QUEUED:
@@ -346,6 +380,7 @@ class Scheduler:
 
         >>> sched.bind(gamepad.a).rise(raise_arm)            # doctest: +SKIP
         """
+        self._check_thread("bind")
         return wiring(self).bind(pred)
 
     def set_default(self, requirement: Hashable, cmd: Command | None) -> None:
@@ -354,11 +389,54 @@ class Scheduler:
         ``cmd`` must require ``requirement``; ``None`` clears the default. Replacing a default
         does not end a running old one.
         """
+        self._check_thread("set_default")
         wiring(self).set_default(requirement, cmd)
 
     def snapshot(self) -> Snapshot:
         """A frozen picture of now: who runs, waits and holds what, and the tick statistics."""
-        return take_snapshot(self)
+        return take_snapshot(self.time, list(self._live.values()), self._arbiter, self._ticks())
+
+    def statistics(self) -> SchedulerStatistics:
+        """Counts of now, for dashboards and tests: ticks, runs, tables and owed work.
+
+        >>> await sched.settle()                            # doctest: +SKIP
+        >>> sched.statistics().owed
+        0
+        """
+        running = suspended = queued = 0
+        for run in self._live.values():
+            state = run.state
+            if state is RunState.RUNNING:
+                running += 1
+            elif state is RunState.SUSPENDED:
+                suspended += 1
+            else:
+                queued += 1
+        tables = self._timers.table_sizes()
+        return SchedulerStatistics(
+            ticks=self._ticks(),
+            running=running,
+            suspended=suspended,
+            queued=queued,
+            held=len(self._arbiter.owner),
+            owed=self._busy,
+            stepped=len(self._step_active),
+            parked=len(self._gate),
+            sleeping=tables["timers"],
+            predicates=tables["predicates"],
+            jobs=len(self._jobs),
+        )
+
+    def _ticks(self) -> TickStatistics:
+        count = self._tick_count
+        return TickStatistics(
+            count=count,
+            last=self._tick_last,
+            mean=self._tick_total / count if count else 0.0,
+            max=self._tick_max,
+            overruns=self._overruns,
+            period=self._period,
+        )
 
     async def settle(self) -> None:
         """Return once every effect of the calls made so far has taken effect.
@@ -367,9 +445,46 @@ class Scheduler:
         up to their next await. Foreign awaits (a socket read) are not waited for.
         """
         self._check_open("settle")
+        await self._raise_fatal()
+        caller = inside.get()
+        if caller is not None and caller.strand is not None:
+            await self._settle_inside(caller.strand)
+            return
+        self._host_calls += 1
+        try:
+            self._serve_freed()
+            if not await self._quiet():
+                await anyio.lowlevel.checkpoint()
+        finally:
+            self._host_calls -= 1
+        await self._raise_fatal()
+        self._raise_failure()
+
+    async def _settle_inside(self, strand: Strand) -> None:
+        """``settle()`` from a body: wait for every effect but this very slice.
+
+        The slice cannot end while it waits, so its count is set aside first (the driver must not
+        pay it as the wait goes by: on trio that woke the very wait it was about to block on).
+        When everything else is quiet, the slice is owed again before it wakes, so a host's
+        ``settle()`` or tick waits for the rest of it.
+        """
+        owed = strand.counted
+        if owed:
+            strand.counted = False
+            self._busy -= 1
         self._serve_freed()
-        if not await self._quiet():
-            await anyio.lowlevel.checkpoint()
+        if not self._busy:
+            if owed:
+                strand.counted = True
+                self._busy += 1
+            return
+        entry = (strand, anyio.Event(), owed)
+        self._body_settlers.append(entry)
+        try:
+            await entry[1].wait()
+        finally:
+            if entry in self._body_settlers:  # ended while it waited: nothing to owe
+                self._body_settlers.remove(entry)
         self._raise_failure()
 
     async def tick(self) -> None:
@@ -380,32 +495,50 @@ class Scheduler:
                 f"Scheduler.tick: this scheduler ticks itself every {self._period:g} s; "
                 "create it with period=None to tick by hand"
             )
+        caller = inside.get()
+        if caller is not None:
+            raise IvyError(
+                f"Scheduler.tick: called from inside command {caller.run.command.name!r} "
+                f"(scheduled at {caller.run._scheduled_at}); a command cannot tick its own "
+                "scheduler (that is a tick inside a tick): await ctx.tick() to wait for the "
+                "next one, or ctx.scheduler.settle() to let other effects happen"
+            )
         if self._ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
-        await self._tick()
+        await self._raise_fatal()
+        self._host_calls += 1
+        try:
+            await self._tick()
+        finally:
+            self._host_calls -= 1
+        await self._raise_fatal()
         self._raise_failure()
 
     # -- the tick --------------------------------------------------------------------------------
 
     async def _tick(self) -> None:
         self._ticking = True
-        tick_time = self._clock.now()
+        tick_time = self.time
         started = perf_counter()
         self._slowest.clear()
         try:
             for hook in self._pre_tick:  # steps 1-2: bindings, defaults
-                hook()
+                try:
+                    hook()
+                except BaseException as exc:
+                    if isinstance(exc, (Exception, self._cancelled_exc)):
+                        raise
+                    self._abort(exc)
             self._serve_freed()
             yielded = await self._quiet()  # start segments of runs started so far
             self._in_step = True
             try:
-                now = self._clock.now()
+                now = self.time
                 due: list[Run] = []
-                self._busy += (
-                    self._gate.release()
-                    + self._timers.release_due(now, due)
-                    + self._timers.poll_predicates()
-                )
+                # One count at a time: each release has already marked its strands counted.
+                self._busy += self._gate.release()
+                self._busy += self._timers.release_due(now, due)
+                self._busy += self._timers.poll_predicates()
                 self._step_programs(due)
                 yielded = await self._quiet() or yielded
             finally:
@@ -429,17 +562,34 @@ class Scheduler:
         assert self._loop_scope is not None
         period, clock = self._period, self._clock
         with self._loop_scope:
-            deadline = clock.now()
-            while True:
-                await self._tick()
-                if self._tick_last > period:
-                    self._report_overrun(period)
-                deadline += period
-                now = clock.now()
-                if now > deadline:
-                    # Keep the phase, skip the missed ticks: never run ticks back to back.
-                    deadline += math.ceil((now - deadline) / period) * period
-                await clock.sleep_until(deadline)
+            try:
+                # Tick k is due at anchor + k * period: computed, never summed, so the grid does
+                # not drift (and virtual time lands exactly on it).
+                anchor = clock.now()
+                k = 0
+                while self._fatal is None:
+                    await self._tick()
+                    if self._tick_last > period:
+                        self._report_overrun(period)
+                    k += 1
+                    now = clock.now()
+                    late = now - (anchor + k * period)
+                    if late > 0:
+                        # Keep the phase, skip the missed ticks: never run ticks back to back.
+                        skipped = math.ceil(late / period)
+                        if late > period and self._tick_last <= period:
+                            self._report_clock_step(late)  # not a slow tick: time jumped
+                        k += skipped
+                    elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
+                        # The clock stepped back: waiting for the old grid would stall the loop
+                        # for the size of the step. Start a new grid at the new time instead.
+                        self._report_clock_step(late + period)
+                        anchor, k = now, 1
+                    await clock.sleep_until(anchor + k * period)
+            except BaseException as exc:
+                if isinstance(exc, (Exception, self._cancelled_exc)):
+                    raise
+                self._abort(exc)  # a clock or user code in the tick raised it: stop the program
 
     def _report_overrun(self, period: float) -> None:
         self._overruns += 1
@@ -466,6 +616,12 @@ class Scheduler:
                 )
             )
 
+    def _report_clock_step(self, step: float) -> None:
+        event = ClockStep(self.time, None, step=step)
+        logger.warning("%s", event)
+        if self.events:
+            self.events.emit(event)
+
     def _note_slow_slice(self, run: Run, elapsed: float) -> None:
         slowest = self._slowest
         slowest.append((elapsed, run.command.name))
@@ -485,8 +641,8 @@ class Scheduler:
             started = perf_counter()
             try:
                 result = program.step()  # type: ignore[union-attr]
-            except Exception as exc:
-                self._fail(run, exc)
+            except BaseException as exc:
+                self._raised(run, exc)
                 continue
             finally:
                 elapsed = perf_counter() - started
@@ -525,10 +681,24 @@ class Scheduler:
 
     def _slice_done(self) -> None:
         self._busy -= 1
-        if not self._busy and self._quiet_events:
-            events, self._quiet_events = self._quiet_events, []
-            for event in events:
-                event.set()
+        if not self._busy:
+            if self._body_settlers:
+                # Bodies waiting in settle() go on first, their slices owed again: whoever else
+                # waits for quiet waits for those slices to reach their next await.
+                settlers, self._body_settlers = self._body_settlers, []
+                for strand, event, owed in settlers:
+                    if owed:
+                        strand.counted = True
+                        self._busy += 1
+                    event.set()
+                if self._busy:
+                    return
+            if self._quiet_events:
+                events, self._quiet_events = self._quiet_events, []
+                for event in events:
+                    event.set()
+            if self._fatal is not None:
+                self._interrupt_host()
 
     # -- jobs ------------------------------------------------------------------------------------
 
@@ -553,6 +723,10 @@ class Scheduler:
                 self._serve_freed()
             except Exception:  # pragma: no cover - a bug in ivy_async itself
                 logger.exception("ivy_async internal error in %s", job)
+            except BaseException as exc:
+                if isinstance(exc, self._cancelled_exc):
+                    raise
+                self._abort(exc)
             finally:
                 self._slice_done()
 
@@ -578,7 +752,7 @@ class Scheduler:
         """``run`` gets its requirements: it begins or resumes once its predecessors stopped."""
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
-        run._since = self._clock.now()
+        run._since = self.time
         run._epoch += 1
         run.blocked_by = None
         epoch = run._epoch
@@ -593,7 +767,7 @@ class Scheduler:
 
     def _suspend(self, run: Run, by: Run | None) -> None:
         run.state = RunState.SUSPENDED
-        run._since = self._clock.now()
+        run._since = self.time
         run._epoch += 1
         run._paused = True
         self._freed.extend(self._arbiter.release(run, keep_draining=run._begun))
@@ -642,7 +816,7 @@ class Scheduler:
         if not prev.live:
             return
         run.state = state
-        run._since = self._clock.now()
+        run._since = self.time
         run._epoch += 1
         run._end_condition = condition
         if self._live.get(run.command) is run:
@@ -680,7 +854,7 @@ class Scheduler:
         if not from_task and run._scope is not None:
             run._scope.cancel()
 
-    def _fail(self, run: Run, exc: BaseException) -> None:
+    def _fail(self, run: Run, exc: BaseException, from_task: bool = True) -> None:
         if not run.state.live:
             self._report(run, "while ending", exc)
             return
@@ -696,7 +870,7 @@ class Scheduler:
                     origin=run.command.origin,
                 )
             )
-        self._end(run, RunState.FAILED, EndCondition.ERROR, from_task=True)
+        self._end(run, RunState.FAILED, EndCondition.ERROR, from_task=from_task)
 
     def _report(self, run: Run, what: str, exc: BaseException) -> None:
         logger.error(
@@ -707,18 +881,73 @@ class Scheduler:
             exc,
             run._scheduled_at,
             run.command.origin,
-            exc_info=exc,
+            exc_info=exc if isinstance(exc, Exception) else None,  # Ctrl+C needs no traceback
         )
         if what != "failed" and self.events:
             self.events.emit(HookFailed(self.time, run, what=what, exception=exc))
-        if self._propagate:
-            self._failures.append(exc)
+        if self._propagate and isinstance(exc, Exception):
+            self._failures.append(exc)  # a BaseException is raised as itself (see _abort)
 
     def _raise_failure(self) -> None:
         if self._failures:
             exc = self._failures[0]
             self._failures.clear()
             raise exc
+
+    # -- base exceptions: Ctrl+C stops the program -----------------------------------------------
+
+    def _raised(self, run: Run, exc: BaseException) -> None:
+        """User code of ``run`` raised ``exc``: that run fails; a BaseException stops everything."""
+        if isinstance(exc, self._cancelled_exc) and not isinstance(exc, Exception):
+            raise exc
+        self._fail(run, exc)
+        if not isinstance(exc, Exception):
+            self._abort(exc)
+
+    def _abort(self, exc: BaseException, run: Run | None = None) -> None:
+        """``exc`` (``KeyboardInterrupt``, ``SystemExit``...) was raised in user code: stop.
+
+        Not a command failure: the program is being stopped. Every started run gets its one
+        terminal end (INTERRUPTED; the raiser's own run has already failed with ``end(ERROR)``),
+        nothing starts or resumes, and then the same exception leaves ``tick()``, ``settle()`` or
+        the ``async with`` block. The work is a job, so the decision that was running when the
+        exception arrived finishes first and the bookkeeping stays whole. ``run`` is the raiser's
+        run when the raiser is not that run's own task (a group's child): it fails at once.
+        """
+        if run is not None and run.state.live:
+            self._fail(run, exc, from_task=False)
+        if self._fatal is not None:
+            return  # the first one is the one that leaves; the shutdown is already on its way
+        self._fatal = exc
+        logger.critical(
+            "%s raised in command code: stopping the scheduler (every run ends)",
+            type(exc).__name__,
+        )
+        self._enqueue(self._stop_everything)
+
+    def _stop_everything(self) -> None:
+        self._closing = True
+        if self._loop_scope is not None:
+            self._loop_scope.cancel()
+        self._cancel_everything()
+
+    def _interrupt_host(self) -> None:
+        """Every run has ended since the stop: interrupt the host unless a call will raise."""
+        if not self._fatal_delivered and self._host_calls == 0 and self._tg is not None:
+            self._tg.cancel_scope.cancel()  # the host's await ends; __aexit__ raises the exception
+
+    async def _raise_fatal(self) -> None:
+        fatal = self._fatal
+        if fatal is None:
+            return
+        if self._fatal_delivered:
+            raise SchedulerNotRunningError(
+                f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
+            ) from fatal
+        with anyio.CancelScope(shield=True):
+            await self._quiet()  # every run has ended, hooks included
+        self._fatal_delivered = True
+        raise fatal
 
     # -- jobs: what follows a decision -----------------------------------------------------------
 
@@ -734,8 +963,8 @@ class Scheduler:
             return  # its task has not run yet: it begins when it does, now that it may
         try:
             activation = run.command._activate(run)
-        except Exception as exc:
-            self._fail(run, exc)
+        except BaseException as exc:
+            self._raised(run, exc)
             return
         run._activation = activation
         if self.events:
@@ -755,8 +984,8 @@ class Scheduler:
         started = perf_counter()
         try:
             result = program.start()
-        except Exception as exc:
-            self._fail(run, exc)
+        except BaseException as exc:
+            self._raised(run, exc)
             return
         finally:
             elapsed = perf_counter() - started
@@ -776,8 +1005,6 @@ class Scheduler:
             run._strands.remove(strand)
             run._task_spawned = False
             return
-        from ._context import Context
-
         run._begun = True
         activation = run._activation
         assert activation is not None
@@ -791,8 +1018,8 @@ class Scheduler:
             outer = exc
             if run.state.live:
                 self._end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
-        except Exception as exc:
-            self._fail(run, exc)
+        except BaseException as exc:
+            self._raised(run, exc)
         else:
             if run.state.live:
                 self._end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
@@ -910,8 +1137,12 @@ class Scheduler:
                 continue
             try:
                 result = fn(*args)
-            except Exception as exc:
+            except BaseException as exc:
+                if isinstance(exc, self._cancelled_exc):
+                    raise
                 self._report(run, f"raised in {label}", exc)
+                if not isinstance(exc, Exception):
+                    self._abort(exc)
                 continue
             if inspect.isawaitable(result):
                 pending.append((label, result))
@@ -951,6 +1182,7 @@ class Scheduler:
         after: anyio.Event | None = None,
         calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] | None = None,
     ) -> None:
+        inside.set(Inside(run, None))  # a hook's task runs the run's code too
         try:
             with anyio.CancelScope(shield=True):
                 if after is not None:
@@ -995,8 +1227,12 @@ class Scheduler:
             with anyio.move_on_after(self._hook_timeout) as scope:
                 try:
                     await awaitable
-                except Exception as exc:
+                except self._cancelled_exc:
+                    raise
+                except BaseException as exc:
                     self._report(run, f"raised in {label}", exc)
+                    if not isinstance(exc, Exception):
+                        self._abort(exc)
         finally:
             if strand is None:
                 self._slice_done()

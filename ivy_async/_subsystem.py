@@ -27,9 +27,9 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, TypeVar
 
 from ._bindings import wiring
+from ._command import check_command
 from ._errors import IvyTypeError, IvyValueError, RequirementError
 from ._scheduler import Scheduler
-from ._validate import check_command
 
 if TYPE_CHECKING:
     from ._command import Command

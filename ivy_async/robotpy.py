@@ -9,20 +9,22 @@
 
 Three pieces, each usable alone (install with ``pip install 'ivy-async[robotpy]'``):
 
-- :func:`from_commands2` runs any ``commands2.Command`` under ivy_async, as a built command:
-  ``initialize()`` at start, ``execute()`` then ``isFinished()`` each tick, ``end(interrupted)``
-  once at its terminal end. Its requirements are the commands2 subsystems themselves, so one
-  subsystem arbitrates ivy commands and wrapped ones alike.
-- :func:`as_commands2` goes the other way: an ivy_async command as a ``commands2.Command``, so a
-  team keeps ``CommandScheduler`` and its button bindings and moves one routine at a time.
-- :class:`IvyRobot` is a ``wpilib.TimedRobot`` that owns a :class:`~ivy_async.sync.SyncScheduler`
-  (``self.scheduler``), ticks it once per loop after ``robotPeriodic`` (like commands2's
-  ``TimedCommandRobot``), ends every run when the robot is disabled and keeps commands from
-  running while it stays disabled, except those marked with :func:`ignoring_disable`.
+- [`from_commands2`][ivy_async.robotpy.from_commands2] runs any ``commands2.Command`` under
+  ivy_async, as a built command: ``initialize()`` at start, ``execute()`` then ``isFinished()``
+  each tick, ``end(interrupted)`` once at its terminal end. Its requirements are the commands2
+  subsystems themselves, so one subsystem arbitrates ivy commands and wrapped ones alike.
+- [`as_commands2`][ivy_async.robotpy.as_commands2] goes the other way: an ivy_async command as a
+  ``commands2.Command``, so a team keeps ``CommandScheduler`` and its button bindings and moves
+  one routine at a time.
+- [`IvyRobot`][ivy_async.robotpy.IvyRobot] is a ``wpilib.TimedRobot`` that owns a
+  [`SyncScheduler`][ivy_async.sync.SyncScheduler] (``self.scheduler``), ticks it once per loop
+  after ``robotPeriodic`` (like commands2's ``TimedCommandRobot``), ends every run when the robot
+  is disabled and keeps commands from running while it stays disabled, except those marked with
+  [`ignoring_disable`][ivy_async.robotpy.ignoring_disable].
 
-Under :class:`IvyRobot` everything runs in the robot loop's thread, through the sync bridge:
-command bodies stay ``async def``, and commands2 code is called from the tick like any built
-command's functions.
+Under [`IvyRobot`][ivy_async.robotpy.IvyRobot] everything runs in the robot loop's thread,
+through the sync bridge: command bodies stay ``async def``, and commands2 code is called from the
+tick like any built command's functions.
 """
 
 from __future__ import annotations
@@ -45,11 +47,10 @@ import anyio
 
 from ._bindings import Binding, wiring
 from ._clock import Clock
-from ._command import Command
+from ._command import Command, check_command
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import IvyError, IvyTypeError
 from ._run import Run
-from ._validate import check_command
 from .sync import SyncScheduler
 
 __all__ = (
@@ -71,8 +72,8 @@ def ignoring_disable(cmd: Command) -> Command:
     """A copy of ``cmd`` that keeps running while the robot is disabled (commands2's
     ``ignoringDisable(True)``).
 
-    :class:`IvyRobot` ends every other run when the robot is disabled, and keeps the others from
-    running while it stays disabled::
+    [`IvyRobot`][ivy_async.robotpy.IvyRobot] ends every other run when the robot is disabled, and
+    keeps the others from running while it stays disabled::
 
         reset_pose = ignoring_disable(instant(drivetrain.reset_odometry).named("reset pose"))
         self.scheduler.bind(pad.start).rise(reset_pose)     # works while disabled too
@@ -87,8 +88,8 @@ def ignoring_disable(cmd: Command) -> Command:
 
 
 def runs_when_disabled(cmd: Command) -> bool:
-    """True if ``cmd`` was made by :func:`ignoring_disable` (or wraps a commands2 command whose
-    ``runsWhenDisabled()`` is true)."""
+    """True if ``cmd`` was made by [`ignoring_disable`][ivy_async.robotpy.ignoring_disable] (or
+    wraps a commands2 command whose ``runsWhenDisabled()`` is true)."""
     check_command(cmd, "runs_when_disabled")
     return cmd in _IGNORING_DISABLE
 
@@ -120,7 +121,8 @@ def from_commands2(
     - ``priority`` defaults to 0, or to 1 when ``getInterruptionBehavior()`` is
       ``kCancelIncoming``: "nobody may interrupt me" becomes "commands of the ordinary priority
       are rejected (or queue) while I run"; a higher priority still takes over.
-    - ``runsWhenDisabled()`` true marks the result as :func:`ignoring_disable` does.
+    - ``runsWhenDisabled()`` true marks the result as
+      [`ignoring_disable`][ivy_async.robotpy.ignoring_disable] does.
 
     ::
 
@@ -196,7 +198,7 @@ class _FromCommands2(Command):
 
 
 class _IvyCommand(commands2.Command):
-    """An ivy_async command as a commands2 command: :func:`as_commands2` makes these."""
+    """An ivy_async command as a commands2 command (what ``as_commands2`` makes)."""
 
     def __init__(self, cmd: Command, scheduler: SyncScheduler) -> None:
         super().__init__()  # type: ignore[no-untyped-call]  # commands2 leaves it unannotated
@@ -240,8 +242,9 @@ def as_commands2(cmd: Command, scheduler: SyncScheduler) -> commands2.Command:
 
         controller.a().whileTrue(as_commands2(raise_arm, self.scheduler))
 
-    The ivy run is ticked by ``scheduler`` (by :class:`IvyRobot`, after commands2's scheduler),
-    so a run that ends in a tick is seen finished by commands2 in the next loop.
+    The ivy run is ticked by ``scheduler`` (by [`IvyRobot`][ivy_async.robotpy.IvyRobot], after
+    commands2's scheduler), so a run that ends in a tick is seen finished by commands2 in the next
+    loop.
     """
     check_command(cmd, "as_commands2")
     if not isinstance(scheduler, SyncScheduler):
@@ -301,14 +304,16 @@ class IvyRobot(wpilib.TimedRobot):
     5 ms after ``robotPeriodic``, so it does not depend on your overrides calling ``super()``.
 
     Disabled: on the first tick of a disabled robot every live run ends (its end hooks stop the
-    motors), queued and suspended runs included, and while the robot stays disabled whatever the
-    bindings, the defaults or your code schedule is ended at the next tick, before it begins if a
-    binding or a default scheduled it; only commands made by :func:`ignoring_disable` (or wrapped
-    commands2 commands that run when disabled) are left alone. Nothing resumes on enabling.
+    motors), queued and suspended runs included. While the robot stays disabled no default is
+    scheduled, what a binding schedules ends before it begins, and what your code schedules ends
+    at the next tick; only commands made by
+    [`ignoring_disable`][ivy_async.robotpy.ignoring_disable] (or wrapped commands2 commands that
+    run when disabled) are left alone. Nothing resumes on enabling.
 
     The scheduler is made when the robot loop starts and closed when it ends (every run ends with
-    its hooks); options: ``clock`` (default :class:`FPGAClock`), ``hook_timeout``,
-    ``propagate_failures``, as for :class:`~ivy_async.sync.SyncScheduler`.
+    its hooks); options: ``clock`` (default [`FPGAClock`][ivy_async.robotpy.FPGAClock]),
+    ``hook_timeout``, ``propagate_failures``, as for
+    [`SyncScheduler`][ivy_async.sync.SyncScheduler].
     """
 
     uses_commands2: ClassVar[bool] = True
@@ -339,7 +344,7 @@ class IvyRobot(wpilib.TimedRobot):
 
     @property
     def scheduler(self) -> SyncScheduler:
-        """The robot's :class:`~ivy_async.sync.SyncScheduler` (from the start of the loop)."""
+        """The robot's [`SyncScheduler`][ivy_async.sync.SyncScheduler], from the loop's start."""
         if self._ivy_scheduler is None:
             raise IvyError(_NOT_YET)
         return self._ivy_scheduler
@@ -370,8 +375,8 @@ class IvyRobot(wpilib.TimedRobot):
 
     @property
     def disabled_mode(self) -> Binding:
-        """A binding true while the robot is disabled; what it schedules must be
-        :func:`ignoring_disable`, or it is ended before it begins."""
+        """A binding true while the robot is disabled; what it schedules must be made by
+        [`ignoring_disable`][ivy_async.robotpy.ignoring_disable], or it ends before it begins."""
         return self._mode("disabled", self.isDisabled)
 
     # -- the loop --------------------------------------------------------------------------------

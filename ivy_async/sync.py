@@ -26,6 +26,17 @@ Differences from the async form, on purpose: ``schedule`` and ``cancel`` return 
 effects have settled (the start segment ran, displaced runs ended and their hooks returned), as
 a plain call should. Inside a command body (where the loop is already running) they are the
 async scheduler's own ``schedule``/``cancel``, which decide at once.
+
+Ctrl+C
+------
+A ``KeyboardInterrupt`` (or ``SystemExit``) raised in a command, or arriving while a call runs,
+stops the scheduler: every started run gets its one terminal end (the raiser's ``end(ERROR)``, the
+others ``end(INTERRUPTED)``: motors stop), the scheduler closes, and the same exception leaves the
+call. Python raises Ctrl+C wherever the main thread happens to be, so while a call runs the
+scheduler has its own SIGINT handler (installed only over Python's default one, in the main
+thread): in command code it raises at once, as Python would; inside ivy_async's or the event
+loop's own bookkeeping it raises at the next point between two of the loop's callbacks, so that
+no count is left half-updated and the shutdown cannot hang.
 """
 
 from __future__ import annotations
@@ -33,18 +44,22 @@ from __future__ import annotations
 import asyncio
 import contextvars
 import logging
+import signal
+import sysconfig
 import threading
 from collections.abc import Callable, Coroutine, Hashable
-from types import TracebackType
+from types import FrameType, TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from ._current import closed, in_async_code, opened, sync_var
 from ._errors import IvyError, SchedulerNotRunningError
-from ._scheduler import Scheduler, current_scheduler
+from ._scheduler import Scheduler
 
 if TYPE_CHECKING:
     from ._bindings import Binding
     from ._clock import Clock
     from ._command import Command
+    from ._current import Target
     from ._run import Run
 
 __all__ = ("SyncScheduler",)
@@ -52,10 +67,6 @@ __all__ = ("SyncScheduler",)
 T = TypeVar("T")
 
 logger = logging.getLogger("ivy_async")
-
-_current_sync: contextvars.ContextVar[SyncScheduler | None] = contextvars.ContextVar(
-    "ivy_async_sync_scheduler", default=None
-)
 
 
 class SyncScheduler:
@@ -77,7 +88,7 @@ class SyncScheduler:
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
     ) -> None:
-        if _in_async_code():
+        if in_async_code():
             raise IvyError(
                 "SyncScheduler is for synchronous code; in async code use "
                 "`async with Scheduler(...) as sched:` and `await sched.tick()`"
@@ -93,13 +104,29 @@ class SyncScheduler:
         self._loop = asyncio.new_event_loop()
         try:
             self._stop: asyncio.Future[None] = self._loop.create_future()
-            opened: asyncio.Future[None] = self._loop.create_future()
-            self._host = self._loop.create_task(self._host_main(opened))
-            self._loop.run_until_complete(opened)
+            ready: asyncio.Future[None] = self._loop.create_future()
+            self._host = self._loop.create_task(self._host_main(ready))
+            self._loop.run_until_complete(ready)
         except BaseException:
             self._loop.close()
             raise
-        self._token: contextvars.Token[SyncScheduler | None] | None = _current_sync.set(self)
+        opened(self)
+        self._token: contextvars.Token[tuple[Target, int] | None] | None = sync_var.set(
+            (self, self._thread)
+        )
+        self._sigint_installed = False
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+            signal.signal(signal.SIGINT, self._on_sigint)
+            self._sigint_installed = True
+
+    def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
+        if self._closed or not self._loop.is_running() or _in_command_code(frame):
+            raise KeyboardInterrupt  # where Python would raise it: nothing of ours is half done
+        # In ivy_async's or the loop's own bookkeeping: raise between two callbacks instead.
+        self._loop.call_soon_threadsafe(_raise_keyboard_interrupt)
 
     async def _host_main(self, opened: asyncio.Future[None]) -> None:
         async with self._sched:
@@ -128,7 +155,31 @@ class SyncScheduler:
                 f"SyncScheduler.{what}() called from inside a command; there, await "
                 f"`ctx.scheduler.{what}()` or let the robot loop call it"
             )
-        return self._loop.run_until_complete(coro)
+        return self._call(coro)
+
+    def _call(self, coro: Coroutine[Any, Any, T]) -> T:
+        task = self._loop.create_task(coro)
+        try:
+            return self._loop.run_until_complete(task)
+        except BaseException as exc:
+            if not isinstance(exc, Exception):
+                self._stop_on(exc, task)
+            raise
+
+    def _stop_on(self, exc: BaseException, task: asyncio.Task[Any]) -> None:
+        """Ctrl+C (or another BaseException) left a call: stop, every end hook called, and close."""
+        if self._closed:
+            return
+        self._sched._abort(exc)  # nothing if it is the scheduler's own, raised by the call
+        if not task.done():
+            try:
+                self._loop.run_until_complete(task)  # the call ends with the shutdown it awaits
+            except BaseException:  # the exception on its way out is the one to see
+                pass
+        try:
+            self.close()
+        except Exception:
+            logger.exception("SyncScheduler.close() failed while %s propagated", type(exc))
 
     async def _then_settle(self, fn: Callable[[], T]) -> T:
         result = fn()
@@ -167,7 +218,7 @@ class SyncScheduler:
         self._check("schedule")
         if self._in_loop():
             return self._sched.schedule(cmd)
-        return self._loop.run_until_complete(self._then_settle(lambda: self._sched.schedule(cmd)))
+        return self._call(self._then_settle(lambda: self._sched.schedule(cmd)))
 
     def cancel(self, target: Command | Run) -> None:
         """End a command's live run (or the given run); returns once its end hook returned."""
@@ -175,7 +226,7 @@ class SyncScheduler:
         if self._in_loop():
             self._sched.cancel(target)
             return
-        self._loop.run_until_complete(self._then_settle(lambda: self._sched.cancel(target)))
+        self._call(self._then_settle(lambda: self._sched.cancel(target)))
 
     def cancel_all(self) -> None:
         """End every live run (no waiter starts because of it); returns once they all ended."""
@@ -183,7 +234,7 @@ class SyncScheduler:
         if self._in_loop():
             self._sched.cancel_all()
             return
-        self._loop.run_until_complete(self._then_settle(self._sched.cancel_all))
+        self._call(self._then_settle(self._sched.cancel_all))
 
     def is_scheduled(self, cmd: Command) -> bool:
         """True while ``cmd`` has a live (queued, running or suspended) run."""
@@ -237,16 +288,20 @@ class SyncScheduler:
             finally:
                 loop.close()
                 self._forget()
+                if self._sigint_installed and signal.getsignal(signal.SIGINT) == self._on_sigint:
+                    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     def _forget(self) -> None:
-        if _current_sync.get() is self:
+        closed(self)
+        entry = sync_var.get()
+        if entry is not None and entry[0] is self:
             token, self._token = self._token, None
             try:
                 if token is None:
                     raise ValueError
-                _current_sync.reset(token)
+                sync_var.reset(token)
             except ValueError:  # closed in another context than it was opened in
-                _current_sync.set(None)
+                sync_var.set(None)
 
     def __enter__(self) -> SyncScheduler:
         return self
@@ -270,34 +325,24 @@ class SyncScheduler:
         return f"<SyncScheduler {state} time={self.time:g}>"
 
 
-def _in_async_code() -> bool:
-    try:
-        asyncio.get_running_loop()
-    except RuntimeError:
-        pass
-    else:
-        return True
-    try:
-        import sniffio
-    except ImportError:  # pragma: no cover - trio (and so sniffio) is not installed
-        return False
-    try:
-        sniffio.current_async_library()
-    except sniffio.AsyncLibraryNotFoundError:
-        return False
-    return True
+def _raise_keyboard_interrupt() -> None:
+    raise KeyboardInterrupt
 
 
-def current_target(what: str) -> Scheduler | SyncScheduler:
-    """Where ``cmd.schedule()`` goes: the running scheduler, else this thread's SyncScheduler."""
-    try:
-        return current_scheduler()
-    except SchedulerNotRunningError:
-        sync = _current_sync.get()
-        if sync is not None and not sync._closed and sync._thread == threading.get_ident():
-            return sync
-        raise SchedulerNotRunningError(
-            f"Command.{what}(): no ivy_async scheduler is running here; use it inside "
-            "`async with Scheduler() as sched:` (or a command body), or open a "
-            "SyncScheduler in this thread first"
-        ) from None
+# Modules whose code keeps the scheduler's and the event loop's bookkeeping: Ctrl+C waits for a
+# point between two callbacks rather than interrupting them. (ivy_async.examples is user code.)
+_BOOKKEEPING = ("ivy_async", "asyncio", "anyio", "sniffio")
+_STDLIB = sysconfig.get_paths()["stdlib"]
+
+
+def _in_command_code(frame: FrameType | None) -> bool:
+    """True if the innermost frame that is not the standard library's is the user's code."""
+    while frame is not None:
+        module = frame.f_globals.get("__name__", "")
+        top = module.partition(".")[0]
+        if top in _BOOKKEEPING and not module.startswith("ivy_async.examples"):
+            return False
+        if not frame.f_code.co_filename.startswith(_STDLIB):
+            return True
+        frame = frame.f_back
+    return False

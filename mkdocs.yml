@@ -6,6 +6,10 @@ repo_name: ivy_async
 docs_dir: docs
 strict: true
 
+# Notes beside the pages (a vendored file's provenance) are not part of the site.
+exclude_docs: |
+  _*.md
+
 # Every page must be reachable: a page on disk but missing from nav fails the strict build.
 validation:
   nav:

@@ -7,8 +7,10 @@ await then raises the backend's cancellation, so ``finally`` blocks run). Code b
 
 from __future__ import annotations
 
+import functools
+import inspect
 import types
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Coroutine, Generator
 from typing import TYPE_CHECKING, Any
 
 from ._enums import RunState
@@ -24,6 +26,50 @@ if TYPE_CHECKING:
     from ._scheduler import Scheduler
 
 __all__ = ["Context"]
+
+
+def _one_yield_coroutine(
+    fn: Callable[[Context], Generator[Any, Any, None]],
+) -> Callable[[Context], Coroutine[Any, Any, None]]:
+    """``fn``, a generator function that yields once, made a native coroutine function.
+
+    Why not ``async def``: a native coroutine cannot ``yield``, so ``async def tick`` would have to
+    ``await`` a second, generator-based awaitable, one more object and frame per ``await
+    ctx.tick()`` (about 60 % more per call, several percent of a busy tick). Why not a generator
+    (``types.coroutine``): Python only warns "coroutine ... was never awaited" about native
+    coroutines, and a forgotten ``await ctx.tick()`` must not spin in silence. A generator's code
+    object flagged as a coroutine's is both: CPython makes a coroutine of it (which warns when
+    dropped unawaited) and runs the same bytecode, whose one ``yield`` reaches the driver as an
+    ``await`` chain's innermost yield does. Where an interpreter does not honour the flag (the
+    probe below), the two-object ``async def`` is used instead.
+    """
+    code = fn.__code__
+    flags = code.co_flags & ~(inspect.CO_GENERATOR | inspect.CO_ITERABLE_COROUTINE)
+    native = types.FunctionType(
+        code.replace(co_flags=flags | inspect.CO_COROUTINE),
+        fn.__globals__,
+        fn.__name__,
+        fn.__defaults__,
+        fn.__closure__,
+    )
+    functools.update_wrapper(native, fn)
+    probe = native(types.SimpleNamespace(_strand=types.SimpleNamespace(executing=True)))
+    try:
+        if isinstance(probe, types.CoroutineType) and probe.send(None) is TICK:
+            return native
+    finally:
+        probe.close()
+    return _awaiting(fn)  # pragma: no cover - interpreters without CPython's code flags
+
+
+def _awaiting(
+    fn: Callable[[Context], Generator[Any, Any, None]],
+) -> Callable[[Context], Coroutine[Any, Any, None]]:  # pragma: no cover - see above
+    @functools.wraps(fn)
+    async def tick(self: Context) -> None:
+        await types.coroutine(fn)(self)
+
+    return tick
 
 
 class Context:
@@ -65,12 +111,23 @@ class Context:
                 f"(the run is {self._run.state.name}); a ctx is only valid inside its own body"
             )
 
-    @types.coroutine
+    @_one_yield_coroutine
     def tick(self) -> Generator[Any, Any, None]:
-        """Wait for the next tick (``await ctx.tick()``)."""
+        """Wait for the next tick: ``await ctx.tick()``.
+
+        A native coroutine: a forgotten ``await`` gets Python's ``RuntimeWarning: coroutine
+        'Context.tick' was never awaited`` at the line that forgot it, and mypy's
+        ``unused-coroutine`` error.
+
+        >>> async def hold_arm(ctx: Context) -> None:
+        ...     while True:
+        ...         arm.hold()
+        ...         await ctx.tick()
+        """
         if not self._strand.executing:
             self._check("tick")
-        # The driver of this body parks it at the gate: one wake-up per tick, nothing else.
+        # The driver of this body recognises TICK by identity and parks the body at the gate:
+        # one wake-up per tick, nothing else.
         yield TICK
 
     async def sleep(self, seconds: float) -> None:

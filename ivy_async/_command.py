@@ -16,6 +16,7 @@ A command executes in one of two ways:
 from __future__ import annotations
 
 import copy
+import functools
 import inspect
 from collections.abc import Awaitable, Callable, Coroutine, Hashable, Iterable
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar, overload
@@ -25,6 +26,7 @@ from ._errors import IvyTypeError
 from ._validate import (
     callable_name,
     check_async_body,
+    check_callable,
     check_enum,
     check_optional_hook,
     check_priority,
@@ -147,6 +149,7 @@ class Command:
     """
 
     _body: Body | None
+    _finally: tuple[tuple[Callable[..., Any], bool], ...]
     _lifecycle: tuple[Any, Any, Any] | None
     _program_factory: Callable[[Run], StepProgram] | None
 
@@ -167,6 +170,7 @@ class Command:
         self._lifecycle = None
         self._program_factory = None
         self._body = None
+        self._finally = ()
         kind = _class_api_kind(type(self))
         if body is not None:
             if kind is not None:
@@ -382,8 +386,39 @@ class Command:
         return self._with_lifecycle(start, execute, check_sync_callable(pred, self._name, "done"))
 
     def set_end(self, fn: EndHook) -> Command:
-        """Call ``fn(condition)`` whenever the command ends or is suspended."""
+        """Call ``fn(condition)`` whenever the command ends or is suspended.
+
+        This **replaces** the command's own end hook (the one given as ``on_end=``, or set
+        before): a command has one. To add clean-up without losing the hook it already has (a
+        log line beside the motor stop), use :meth:`finally_do` or :meth:`handle_interrupt`,
+        which stack, and which ``set_end`` leaves in place.
+        """
         return self._derive(_on_end=check_optional_hook(fn, self._name, "end"))
+
+    def finally_do(self, fn: Callable[[EndCondition], Awaitable[None] | None]) -> Command:
+        """Also call ``fn(condition)`` after the command's own end hook, on every terminal end.
+
+        ``condition`` is NATURALLY, INTERRUPTED or ERROR; a suspension is not an end, so ``fn``
+        is not called then. Each call adds a hook (they run in the order added, after the own end
+        hook, even if an earlier one raised); ``fn`` may be async. commands2's ``finallyDo``.
+
+        >>> score = (raise_arm.finally_do(lambda condition: arm.stop())
+        ...          .finally_do(lambda condition: log.info("arm ended %s", condition.name)))
+        """
+        check_callable(fn, self._name, "finally_do")
+        return self._derive(_finally=(*self._finally, (fn, False)))
+
+    def handle_interrupt(self, fn: Callable[[], Awaitable[None] | None]) -> Command:
+        """Also call ``fn()`` after the command's own end hook when a run ends INTERRUPTED.
+
+        Not on a natural end, an error or a suspension. Stacks with other ``handle_interrupt``
+        and :meth:`finally_do` hooks, in the order added; ``fn`` may be async. commands2's
+        ``handleInterrupt``.
+
+        >>> intake_until_piece = spin_intake.handle_interrupt(intake.retract)
+        """
+        check_callable(fn, self._name, "handle_interrupt")
+        return self._derive(_finally=(*self._finally, (fn, True)))
 
     def set_resume(self, fn: ResumeHook) -> Command:
         """Call ``fn()`` when a suspended run resumes, before it continues."""
@@ -449,6 +484,8 @@ class Command:
         """Fresh per-run state: the only place a run's executable parts are made."""
         activation = self._make_activation(run)
         activation.command = self
+        if self._finally:
+            activation.on_end = _then_finally(activation.on_end, self._finally)
         return activation
 
     def _make_activation(self, run: Run) -> Activation:
@@ -478,6 +515,7 @@ class Command:
 
 _DEFAULTS: dict[str, object] = {
     "_body": None,
+    "_finally": (),
     "_lifecycle": None,
     "_program_factory": None,
     "_requires": frozenset(),
@@ -488,6 +526,65 @@ _DEFAULTS: dict[str, object] = {
     "_on_end": None,
     "_on_resume": None,
 }
+
+
+def _then_finally(
+    own: EndHook | None, added: tuple[tuple[Callable[..., Any], bool], ...]
+) -> EndHook:
+    """One end hook: ``own``, then the ``finally_do``/``handle_interrupt`` hooks that apply.
+
+    Every hook runs even if one before it raised (clean-up that stops a motor must not be
+    skipped because a log line failed); the first error is raised once they all have. An async
+    hook is awaited before the next starts, so the whole stays one hook of the run.
+    """
+
+    def on_end(condition: EndCondition) -> Awaitable[None] | None:
+        calls: list[Callable[[], object]] = []
+        if own is not None:
+            calls.append(lambda: own(condition))
+        if condition is not EndCondition.SUSPENDED:
+            for fn, only_interrupted in added:
+                if not only_interrupted:
+                    calls.append(functools.partial(fn, condition))
+                elif condition is EndCondition.INTERRUPTED:
+                    calls.append(fn)
+        return _call_in_turn(calls)
+
+    return on_end
+
+
+def _call_in_turn(
+    calls: list[Callable[[], object]], error: BaseException | None = None
+) -> Awaitable[None] | None:
+    for i, call in enumerate(calls):
+        try:
+            result = call()
+        except Exception as exc:
+            error = error or exc
+            continue
+        if inspect.isawaitable(result):
+            return _await_in_turn(result, calls[i + 1 :], error)
+    if error is not None:
+        raise error
+    return None
+
+
+async def _await_in_turn(
+    first: Awaitable[object], rest: list[Callable[[], object]], error: BaseException | None
+) -> None:
+    try:
+        await first
+    except Exception as exc:
+        error = error or exc
+    for call in rest:
+        try:
+            result = call()
+            if inspect.isawaitable(result):
+                await result
+        except Exception as exc:
+            error = error or exc
+    if error is not None:
+        raise error
 
 
 def _new(cls: type[C]) -> C:

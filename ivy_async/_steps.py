@@ -58,6 +58,7 @@ def is_step(cmd: Command) -> bool:
         if cmd._body is not None or cmd._program_factory is None:
             return False
         hooks = (cmd.on_end, cmd.on_resume)
+    hooks += tuple(fn for fn, _ in cmd._finally)  # finally_do / handle_interrupt
     return not any(hook is not None and _is_async(hook) for hook in hooks)
 
 

@@ -30,11 +30,14 @@ class IvyTypeError(IvyError, TypeError):
 class CommandTypeError(IvyTypeError):
     """Something that is not a :class:`~ivy_async.Command` was given where a command is needed."""
 
-    def __init__(self, value: object, where: str) -> None:
+    def __init__(self, value: object, where: str, call_hint: str = "") -> None:
         self.value = value
         self.where = where
+        self.call_hint = call_hint
+        """``robot.arm_to()`` when ``value`` looks like a function that makes a command."""
+        guess = f"did you mean `{call_hint}`? Otherwise " if call_hint else ""
         super().__init__(
-            f"{where}: expected a Command, got {value!r} ({type(value).__name__}); "
+            f"{where}: expected a Command, got {value!r} ({type(value).__name__}); {guess}"
             "wrap an async function with @command or build one with Command.build()"
         )
 

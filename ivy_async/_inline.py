@@ -94,9 +94,11 @@ async def _end_frame(
     sched: Any, run: Any, activation: Activation, condition: EndCondition, strand: Any
 ) -> None:
     calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
+    # The child is named in the label, so a hook that raises is reported as the child's.
+    name = activation.command.name if activation.command is not None else "child"
     if activation.program is not None and condition is not EndCondition.NATURALLY:
-        calls.append(("stop", activation.program.stop, (condition,)))
+        calls.append((f"stop of {name!r}", activation.program.stop, (condition,)))
     if activation.on_end is not None:
-        calls.append((f"end({condition.name})", activation.on_end, (condition,)))
+        calls.append((f"end({condition.name}) of {name!r}", activation.on_end, (condition,)))
     for label, awaitable in sched._call_hooks(run, calls):
         await sched._await_hook(run, label, awaitable, strand)

@@ -387,4 +387,5 @@ def unless(cmd: Command, pred: Callable[[], object]) -> Command:
 
 def with_timeout(cmd: Command, seconds: float) -> Command:
     """``race(cmd, wait(seconds))``: end ``cmd`` INTERRUPTED after ``seconds``."""
+    check_seconds(seconds, f"{cmd.name}.with_timeout()")
     return race(cmd, wait(seconds))

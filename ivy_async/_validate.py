@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import enum
 import inspect
+import linecache
 import math
 import os
+import re
 import sys
 from collections.abc import Callable, Hashable, Iterable
 from typing import Any, TypeVar
@@ -23,8 +25,32 @@ def check_command(value: object, where: str) -> Any:
     from ._command import Command
 
     if not isinstance(value, Command):
-        raise CommandTypeError(value, where)
+        raise CommandTypeError(value, where, _call_hint(value))
     return value
+
+
+def _call_hint(value: object) -> str:
+    """``robot.arm_to()`` for ``robot.arm_to``, a plain callable (a factory of commands, or a
+    Command subclass) given where its result was meant; "" for anything else.
+
+    The expression is taken from the user's line when it is there (``robot.arm_to``), else from
+    the callable's own name.
+    """
+    from ._command import Command
+
+    if isinstance(value, type):
+        if not issubclass(value, Command):
+            return ""
+    elif not inspect.isroutine(value) or inspect.iscoroutinefunction(value):
+        return ""
+    name = getattr(value, "__name__", None)
+    if not isinstance(name, str) or not name.isidentifier():
+        return ""
+    filename, _, lineno = user_location().rpartition(":")
+    line = linecache.getline(filename, int(lineno)) if lineno.isdigit() else ""
+    spelled = re.search(rf"((?:[A-Za-z_]\w*\s*\.\s*)*{re.escape(name)})\b(?!\s*\()", line)
+    expression = re.sub(r"\s+", "", spelled.group(1)) if spelled else name
+    return f"{expression}()"
 
 
 def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:
@@ -88,6 +114,19 @@ def check_async_body(value: object, where: str) -> Callable[..., Any]:
         raise IvyTypeError(
             f"{where}: body {fn!r} is not an async function; write `async def body(ctx): ...`"
         )
+    try:
+        signature = inspect.signature(fn)
+    except (TypeError, ValueError):  # pragma: no cover - a callable without a signature
+        return fn
+    try:
+        signature.bind(None)
+    except TypeError:
+        name = callable_name(fn, "body")
+        params = ", ".join(signature.parameters)
+        raise IvyTypeError(
+            f"{where}: async def {name}({params}) must take the context as its one argument: "
+            f"write `async def {name}(ctx: Context)` and use `await ctx.tick()` in it"
+        ) from None
     return fn
 
 

@@ -26,10 +26,12 @@ not even build the events.
 from __future__ import annotations
 
 import logging
+import threading
+import weakref
 from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import anyio
 import anyio.lowlevel
@@ -64,15 +66,61 @@ logger = logging.getLogger("ivy_async")
 
 
 def requirement_label(requirement: Hashable) -> str:
-    """How a requirement is named in events, snapshots and traces.
+    """How a requirement is named in events, snapshots, traces, logs and NetworkTables.
 
     A string is itself; an object with a string ``name`` attribute (a subsystem) is that name;
-    anything else is its ``repr``.
+    an object whose class has its own ``__repr__`` is that ``repr``. Anything else, a plain
+    subsystem object whose ``repr`` would be a memory address, is its class name, numbered from
+    the second object of that class: ``Elevator``, ``Elevator#2``. The number is given when an
+    object is first labelled (in practice, when the first command requiring it is made) and
+    never changes in that process; each class counts its own objects.
+
+    >>> class Elevator: ...
+    >>> left, right = Elevator(), Elevator()
+    >>> requirement_label(left), requirement_label(right), requirement_label(left)
+    ('Elevator', 'Elevator#2', 'Elevator')
     """
     if isinstance(requirement, str):
         return requirement
     name = getattr(requirement, "name", None)
-    return name if isinstance(name, str) else repr(requirement)
+    if isinstance(name, str):
+        return name
+    if type(requirement).__repr__ is not object.__repr__:
+        return repr(requirement)
+    return _numbered_label(requirement)
+
+
+class _Numbering:
+    """The class-name labels given so far: per object, and how many per class."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.weak: weakref.WeakKeyDictionary[object, str] = weakref.WeakKeyDictionary()
+        self.strong: dict[object, str] = {}  # objects that cannot be weakly referenced
+        self.counts: weakref.WeakKeyDictionary[type, int] = weakref.WeakKeyDictionary()
+
+
+_numbering = _Numbering()
+
+
+def _numbered_label(requirement: object) -> str:
+    book = _numbering
+    table: Any = book.weak
+    try:
+        known: str | None = table.get(requirement)
+    except TypeError:
+        table = book.strong
+        known = table.get(requirement)
+    if known is not None:
+        return known
+    with book.lock:
+        known = table.get(requirement)
+        if known is None:
+            cls = type(requirement)
+            count = book.counts[cls] = book.counts.get(cls, 0) + 1
+            name = cls.__name__
+            known = table[requirement] = name if count == 1 else f"{name}#{count}"
+    return known
 
 
 def _name(run: Run | None) -> str:

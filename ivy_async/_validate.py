@@ -13,6 +13,7 @@ from collections.abc import Callable, Hashable, Iterable
 from typing import Any, TypeVar
 
 from ._errors import CommandTypeError, IvyTypeError, IvyValueError, RequirementError
+from ._events import requirement_label
 
 E = TypeVar("E", bound=enum.Enum)
 
@@ -67,6 +68,9 @@ def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:
                 "use the subsystem object itself or a string name"
             ) from None
         out.append(req)
+        # Number a plain subsystem's label now, in the order commands are made, so that
+        # `Elevator` and `Elevator#2` do not depend on which one a trace happens to see first.
+        requirement_label(req)
     return frozenset(out)
 
 

@@ -45,7 +45,9 @@ if TYPE_CHECKING:
     from ._bindings import Binding
     from ._clock import Clock
     from ._command import Command
+    from ._events import EventBus
     from ._run import Run
+    from ._snapshot import Snapshot
 
 __all__ = ("SyncScheduler",)
 
@@ -206,6 +208,30 @@ class SyncScheduler:
         """Default command of ``requirement`` (see :meth:`Scheduler.set_default`)."""
         self._check("set_default")
         self._sched.set_default(requirement, cmd)
+
+    # -- read-only views of the scheduler inside ---------------------------------------------------
+
+    @property
+    def events(self) -> EventBus:
+        """The typed event stream of the scheduler inside (see :class:`~ivy_async.Scheduler`).
+
+        Subscribe a callback; it is called from inside ``tick()``, in this thread:
+
+        >>> with SyncScheduler() as sched:                      # doctest: +SKIP
+        ...     sched.events.subscribe(lambda event: print(event))
+        ...     sched.schedule(raise_arm)                       # prints "raise_arm scheduled"...
+        """
+        return self._sched.events
+
+    def snapshot(self) -> Snapshot:
+        """A frozen picture of now: who runs, waits and holds what, and the tick statistics.
+
+        >>> def robotPeriodic(self) -> None:                     # doctest: +SKIP
+        ...     self.sched.tick()
+        ...     holder = self.sched.snapshot().holder("arm")
+        ...     wpilib.SmartDashboard.putString("arm", holder or "-")
+        """
+        return self._sched.snapshot()
 
     # -- shutdown --------------------------------------------------------------------------------
 

@@ -11,6 +11,10 @@ from hypothesis import HealthCheck, settings
 from ivy_async import Scheduler
 from ivy_async.testing import VirtualClock
 
+# ivy_async's pytest plugin (ivy_clock, ivy_scheduler), loaded here rather than through its
+# entry point, which pyproject.toml blocks for this suite so that coverage sees the package load.
+pytest_plugins = ("ivy_async.pytest_plugin", "pytester")
+
 settings.register_profile(
     "dev", max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )

@@ -77,7 +77,7 @@ class StepProgram(Protocol):
 class Activation:
     """What one run of a command executes: a body or a step program, plus its hooks."""
 
-    __slots__ = ("body", "command", "on_end", "on_resume", "program")
+    __slots__ = ("body", "command", "on_end", "on_resume", "parent", "program")
 
     def __init__(
         self,
@@ -93,6 +93,9 @@ class Activation:
         self.on_resume = on_resume
         self.command: Command | None = None
         """The command this is an activation of (set by ``_activate``; names frames)."""
+        self.parent: Activation | None = None
+        """For a frame: the frame it runs inside, or None at the top of its run (snapshots and
+        traces nest children by it)."""
 
 
 class _BuiltProgram:

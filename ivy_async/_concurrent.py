@@ -120,6 +120,7 @@ class Group:
         "dirty",
         "errors",
         "failure",
+        "frame",
         "holding",
         "is_dirty",
         "kind",
@@ -142,6 +143,7 @@ class Group:
         self.run_ = run
         self.sched = run._sched
         self.root = ctx._strand
+        self.frame = ctx._frame  # the group's own frame: its children's parent
         self.kind = kind
         self.children = children
         self.status = [_PENDING] * count
@@ -398,7 +400,8 @@ class Group:
             self.status[i], self.errors[i] = _FAILED, exc
             self._over(strand)
             return
-        ctx = Context(run, strand)
+        activation.parent = self.frame
+        ctx = Context(run, strand, activation)
         body = activation.body
         coro = body(ctx) if body is not None else _drive_program(ctx, activation)
         run._frames.append(activation)

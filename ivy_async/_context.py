@@ -20,7 +20,7 @@ from ._validate import check_callable, check_seconds
 
 if TYPE_CHECKING:
     from ._bindings import Binding
-    from ._command import Command
+    from ._command import Activation, Command
     from ._driver import Strand
     from ._run import Run
     from ._scheduler import Scheduler
@@ -82,12 +82,15 @@ class Context:
     ...         await ctx.tick()
     """
 
-    __slots__ = ("_run", "_sched", "_strand")
+    __slots__ = ("_frame", "_run", "_sched", "_strand")
 
-    def __init__(self, run: Run, strand: Strand) -> None:
+    def __init__(self, run: Run, strand: Strand, frame: Activation | None = None) -> None:
         self._run = run
         self._strand = strand
         self._sched = run._sched
+        self._frame = frame
+        """The frame whose code this context runs (None for the run's own body): the parent of
+        the frames started from it."""
 
     @property
     def scheduler(self) -> Scheduler:

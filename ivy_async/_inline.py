@@ -54,6 +54,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
         # after the resumption) or delivers the end.
         await ctx.tick()
     activation = cmd._activate(run)
+    activation.parent, ctx._frame = ctx._frame, activation
     run._frames.append(activation)
     condition = EndCondition.INTERRUPTED
     token = _nesting.set(depth + 1)
@@ -72,6 +73,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
             condition = EndCondition.NATURALLY
     finally:
         _nesting.reset(token)
+        ctx._frame = activation.parent
         run._frames.remove(activation)
         with anyio.CancelScope(shield=True):
             await _end_frame(sched, run, activation, condition, ctx._strand)

@@ -7,7 +7,7 @@ the slots below it are the scheduler's bookkeeping, documented where the schedul
 
 from __future__ import annotations
 
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from typing import TYPE_CHECKING, Any
 
 import anyio
@@ -19,7 +19,39 @@ if TYPE_CHECKING:
     from ._driver import Strand
     from ._scheduler import Scheduler
 
-__all__ = ["Run"]
+__all__ = ["Frames", "FrameWatcher", "Run"]
+
+FrameWatcher = Callable[["Activation", bool], None]
+"""Told ``(activation, True)`` when a frame starts and ``(activation, False)`` when it ends."""
+
+
+class Frames(list["Activation"]):
+    """A run's frames (the children running inline in it), which tell their watchers when one
+    starts or ends: the trace recorder draws children from this. Without watchers it costs one
+    test per change."""
+
+    __slots__ = ("watchers",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.watchers: list[FrameWatcher] = []
+
+    def append(self, activation: Activation) -> None:
+        super().append(activation)
+        for watcher in self.watchers:
+            watcher(activation, True)
+
+    def remove(self, activation: Activation) -> None:
+        super().remove(activation)
+        for watcher in self.watchers:
+            watcher(activation, False)
+
+    def clear(self) -> None:
+        if self.watchers:
+            for activation in reversed(self):
+                for watcher in self.watchers:
+                    watcher(activation, False)
+        super().clear()
 
 
 class Run:
@@ -94,7 +126,7 @@ class Run:
         self._suspend_when_quiet = False
         self._executing = 0
         self._paused = False
-        self._frames: list[Activation] = []
+        self._frames = Frames()
         self._hook_tail: anyio.Event | None = None  # set when this run's last async hook returns
         self._scope: Any = None
         self._strands: list[Strand] = []

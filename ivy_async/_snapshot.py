@@ -7,9 +7,10 @@ time), costs a walk over the live runs, and is made of frozen values, so it can 
 compared, printed or sent to a dashboard while the scheduler moves on.
 
 Children of a run are read from its *frames* (``run._frames``: the activations running inline in
-it, for ``ctx.run`` and compositions), outermost first. A step program that runs children of its
-own may expose them with an optional ``children()`` method returning activations; the snapshot
-then shows them nested under that frame. Nothing else about compositions is assumed.
+it, for ``ctx.run`` and compositions), nested by the frame each runs inside (``parent``). A step
+program that runs children of its own that are not frames may expose them with an optional
+``children()`` method returning activations; the snapshot then shows them nested under that
+frame. Nothing else about compositions is assumed.
 """
 
 from __future__ import annotations
@@ -205,12 +206,32 @@ def _run_snapshot(run: Run, now: float) -> RunSnapshot:
 
 
 def _children_of(run: Run) -> tuple[FrameSnapshot, ...]:
-    root = run._activation
-    if root is not None:
-        nested = _program_children(root, 0)
-        if nested is not None:
-            return nested
-    return tuple(_frame(frame, 0) for frame in list(run._frames))
+    frames = list(run._frames)
+    if not frames:
+        root = run._activation
+        nested = None if root is None else _program_children(root, 0)
+        return nested or ()
+    # Each frame knows the frame it runs inside: nest by that, so a deadline's children appear
+    # under the deadline, not beside it.
+    inside: dict[int, list[Activation]] = {}
+    for frame in frames:
+        parent = frame.parent
+        inside.setdefault(0 if parent is None or parent not in frames else id(parent), []).append(
+            frame
+        )
+    return tuple(_nested(frame, inside, 0) for frame in inside.get(0, ()))
+
+
+def _nested(
+    activation: Activation, inside: dict[int, list[Activation]], depth: int
+) -> FrameSnapshot:
+    children = inside.get(id(activation))
+    if children is None or depth >= _MAX_DEPTH:
+        return _frame(activation, depth)
+    return FrameSnapshot(
+        name=_frame_name(activation),
+        children=tuple(_nested(child, inside, depth + 1) for child in children),
+    )
 
 
 def _program_children(activation: Activation, depth: int) -> tuple[FrameSnapshot, ...] | None:
@@ -224,10 +245,16 @@ def _program_children(activation: Activation, depth: int) -> tuple[FrameSnapshot
         return None
 
 
-def _frame(activation: Activation, depth: int) -> FrameSnapshot:
+def _frame_name(activation: Activation) -> str:
     command = getattr(activation, "command", None)
     name = getattr(command, "name", None)
     if not isinstance(name, str):
         body = getattr(activation, "body", None)
         name = getattr(body, "__name__", None) or type(activation.program).__name__
-    return FrameSnapshot(name=name, children=_program_children(activation, depth) or ())
+    return str(name)
+
+
+def _frame(activation: Activation, depth: int) -> FrameSnapshot:
+    return FrameSnapshot(
+        name=_frame_name(activation), children=_program_children(activation, depth) or ()
+    )

@@ -71,9 +71,10 @@ def _is_async(fn: object) -> bool:
 # -- children inline in a step program ---------------------------------------------------------
 
 
-def _begin(run: Run, child: Command) -> Activation:
-    """Activate ``child`` for this run and make it a frame (it has started)."""
+def _begin(run: Run, child: Command, owner: object) -> Activation:
+    """Activate ``child`` of the step program ``owner`` for this run and make it a frame."""
     activation = child._activate(run)
+    activation.parent = next((f for f in run._frames if f.program is owner), None)
     run._frames.append(activation)
     return activation
 
@@ -171,7 +172,7 @@ class SequenceProgram:
             if _halted(run):
                 self._next = child  # it starts at the first tick after the resumption
                 return False
-            self._active = activation = _begin(run, child)
+            self._active = activation = _begin(run, child, self)
             assert activation.program is not None
             try:
                 result = activation.program.start()
@@ -251,7 +252,7 @@ class GroupProgram:
             child = children[self._next]
             self._next += 1
             try:
-                activation = _begin(run, child)
+                activation = _begin(run, child, self)
             except Exception:
                 self._fail(None)
                 raise

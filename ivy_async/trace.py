@@ -9,9 +9,11 @@ The JSON is the Chrome Trace Event format (the "JSON object" flavour): open it i
 https://ui.perfetto.dev or ``chrome://tracing``. It has three groups of tracks:
 
 - **requirements**: one track per requirement; a bar per holder, named for its command, from the
-  moment it started (or resumed) on it until it was suspended or ended. Instant markers show
-  where a holder was interrupted (category ``interruption``), suspended (``suspension``) or
-  failed (``failure``).
+  moment it started (or resumed) on it until it was suspended or ended. A composition's children
+  are slices nested under its bar (category ``child``; ``args`` give their ``parent`` and
+  ``depth``), on the requirements each child needs, from when the child started to when it ended
+  (split where the composition was suspended). Instant markers show where a holder was
+  interrupted (category ``interruption``), suspended (``suspension``) or failed (``failure``).
 - **commands**: one track per command; bars for the time it spent ``running``, ``queued`` and
   ``suspended`` (the category says which), and instant markers for rejections and failures.
 - **scheduler**: one marker per tick (with its duration in ``args``), a ``tick duration``
@@ -21,7 +23,8 @@ Timestamps are microseconds of *scheduler* time since the recorder started, so a
 on a :class:`~ivy_async.testing.VirtualClock` shows match time, not the few milliseconds it took.
 
 :func:`render_timeline` draws the requirement tracks with matplotlib (the ``plot`` extra): one row
-per requirement, holders as coloured bars, suspended claims hatched under them, queued claims
+per requirement, holders as coloured bars (a composition's children as labelled sub-bars inside
+its bar, a lane per level of nesting), suspended claims hatched under them, queued claims
 dotted, interruptions marked with a cross and failures with a star. It reads the exported JSON
 only, so it can redraw a trace saved earlier.
 Rejections show as hollow circles on the requirements that were refused.
@@ -31,7 +34,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -55,7 +58,7 @@ from ._events import (
 )
 
 if TYPE_CHECKING:
-    from ._command import Command
+    from ._command import Activation, Command
     from ._run import Run
     from ._scheduler import Scheduler
 
@@ -77,13 +80,17 @@ TraceEvent = dict[str, Any]
 class _RunTrack:
     """What the recorder knows about one live run."""
 
-    __slots__ = ("holding_since", "kind", "since", "span_args")
+    __slots__ = ("children", "holding_since", "kind", "since", "span_args", "watcher")
 
     def __init__(self) -> None:
         self.kind: str | None = None  # "queued" | "running" | "suspended"
         self.since = 0.0
         self.span_args: dict[str, Any] = {}
         self.holding_since: float | None = None
+        self.children: dict[Activation, float | None] = {}
+        """The run's active children (its frames), each with the time its current slice began
+        (None while the run is suspended: a child's slice never spans a suspension)."""
+        self.watcher: Callable[[Activation, bool], None] | None = None
 
 
 class TraceRecorder:
@@ -265,6 +272,83 @@ class TraceRecorder:
                 )
             )
 
+    # -- a composition's children -----------------------------------------------------------
+
+    def _watch_children(self, run: Run, time: float) -> None:
+        """Follow the run's frames from now on (once per run)."""
+        track = self._track(run)
+        if track.watcher is not None:
+            return
+
+        def watcher(activation: Activation, started: bool) -> None:
+            self._on_frame(run, activation, started)
+
+        track.watcher = watcher
+        run._frames.watchers.append(watcher)
+        for frame in run._frames:  # already running when the recording began
+            track.children[frame] = time
+
+    def _unwatch_children(self, run: Run, track: _RunTrack, time: float, **end: Any) -> None:
+        self._close_children(run, track, time, **end)
+        track.children.clear()
+        if track.watcher is not None and track.watcher in run._frames.watchers:
+            run._frames.watchers.remove(track.watcher)
+        track.watcher = None
+
+    def _on_frame(self, run: Run, activation: Activation, started: bool) -> None:
+        track = self._runs.get(run)
+        if track is None:
+            return
+        time = self._sched.time
+        self._last_time = max(self._last_time, time)
+        if started:
+            track.children[activation] = None if track.kind == "suspended" else time
+        elif activation in track.children:
+            since = track.children.pop(activation)
+            if since is not None:
+                self._child_slice(run, activation, since, time, {})
+
+    def _close_children(self, run: Run, track: _RunTrack, time: float, **end: Any) -> None:
+        """End the slices of the run's active children at ``time`` (a suspension or an end)."""
+        for activation, since in list(track.children.items()):
+            if since is not None:
+                self._child_slice(run, activation, since, time, end)
+                track.children[activation] = None
+
+    def _child_slice(
+        self, run: Run, activation: Activation, since: float, time: float, end: dict[str, Any]
+    ) -> None:
+        """A child's slice on each requirement it needs, under its composition's holder bar."""
+        self._events.extend(self._child_spans(run, activation, since, time, end))
+
+    def _child_spans(
+        self, run: Run, activation: Activation, since: float, time: float, end: dict[str, Any]
+    ) -> list[TraceEvent]:
+        command = activation.command
+        if command is None or not command.requires:
+            return []
+        depth, parent = 1, activation.parent
+        while parent is not None:
+            depth += 1
+            parent = parent.parent
+        outer = activation.parent
+        args = {
+            "run": self._run_id(run),
+            "command": command.name,
+            "composition": run.command.name,
+            "parent": run.command.name
+            if outer is None or outer.command is None
+            else outer.command.name,
+            "depth": depth,
+            "requires": sorted(requirement_label(r) for r in command.requires),
+        } | end
+        return [
+            self._span(
+                command.name, "child", since, time, REQUIREMENTS_PID, self._req_tid(req), args
+            )
+            for req in sorted(command.requires, key=requirement_label)
+        ]
+
     def _mark_requirements(
         self, run: Run, name: str, cat: str, time: float, args: dict[str, Any]
     ) -> None:
@@ -299,11 +383,17 @@ class TraceRecorder:
         assert run is not None
         self._enter(run, "running", event.time)
         self._hold(run, event.time)
+        self._watch_children(run, event.time)
+        children = self._track(run).children
+        for activation, since in children.items():
+            if since is None:  # resumed: its children's slices go on
+                children[activation] = event.time
 
     def _on_suspended(self, event: Suspended) -> None:
         run = event.run
         assert run is not None
         by = None if event.by is None else event.by.command.name
+        self._close_children(run, self._track(run), event.time, end="suspended", by=by)
         self._release(run, event.time, end="suspended", by=by)
         self._enter(run, "suspended", event.time, by=by)
         args = self._base_args(run) | {"by": by}
@@ -316,6 +406,7 @@ class TraceRecorder:
         by = None if event.by is None else event.by.command.name
         end = {"end": event.state.name.lower(), "by": by}
         was_holding = track.holding_since is not None
+        self._unwatch_children(run, track, event.time, **end)
         self._release(run, event.time, **end)
         self._leave(run, track, event.time, **end)
         del self._runs[run]
@@ -393,6 +484,9 @@ class TraceRecorder:
                         name, track.kind, track.since, now, COMMANDS_PID, self._cmd_tid(run), args
                     )
                 )
+            for activation, since in track.children.items():
+                if since is not None:
+                    events += self._child_spans(run, activation, since, now, {"open": True})
             if track.holding_since is not None:
                 args = self._base_args(run) | {"open": True}
                 for req in sorted(run.requires, key=requirement_label):
@@ -407,7 +501,9 @@ class TraceRecorder:
                             args,
                         )
                     )
-        events.sort(key=lambda e: e["ts"])
+        # At one instant, the longer slice first, then the outer: a composition's bar before its
+        # children's, as the trace viewers nest them.
+        events.sort(key=lambda e: (e["ts"], -e.get("dur", 0.0), e["args"].get("depth", 0)))
         meta: list[TraceEvent] = []
         for pid, name in _PROCESSES.items():
             meta.append(
@@ -551,9 +647,57 @@ def render_timeline(
     def y_of(row: int) -> float:
         return float(len(rows) - 1 - row)  # first row at the top
 
+    # A composition's children are drawn inside its bar, one lane per depth (the outermost at
+    # the top), and its own name moves to a strip above them.
+    children = [
+        e
+        for e in events
+        if e.get("ph") == "X" and e.get("pid") == REQUIREMENTS_PID and e.get("cat") == "child"
+    ]
+    lanes: dict[int, int] = {}
+    for e in children:
+        tid, depth = int(e["tid"]), int(e.get("args", {}).get("depth", 1))
+        lanes[tid] = max(lanes.get(tid, 0), depth)
+
+    def has_children(e: Mapping[str, Any]) -> bool:
+        start, stop = float(e["ts"]), float(e["ts"]) + float(e.get("dur", 0))
+        run = e.get("args", {}).get("run")
+        return any(
+            c["tid"] == e["tid"]
+            and c.get("args", {}).get("run") == run
+            and start <= float(c["ts"]) < stop
+            for c in children
+        )
+
     for e in events:
         ph, pid = e.get("ph"), e.get("pid")
-        if ph == "X" and pid == REQUIREMENTS_PID and e.get("tid") in row_of_tid:
+        if ph == "X" and pid == REQUIREMENTS_PID and e.get("cat") == "child":
+            if e.get("tid") not in row_of_tid:
+                continue
+            start, dur = float(e["ts"]) / 1e6, float(e.get("dur", 0)) / 1e6
+            y = y_of(row_of_tid[int(e["tid"])])
+            name = str(e["name"])
+            depth = int(e.get("args", {}).get("depth", 1))
+            lane = _CHILD_LANES / lanes[int(e["tid"])]
+            bottom = y + _CHILD_TOP - depth * lane
+            ax.broken_barh(
+                [(start, max(dur, end / 2000))],
+                (bottom + 0.01, lane - 0.02),
+                facecolors=colour[name],
+                edgecolor="black",
+                linewidth=0.3,
+            )
+            if _fits(name, dur, end, 0.8) and lane >= 0.09:
+                ax.text(
+                    start + dur / 2,
+                    bottom + lane / 2,
+                    name,
+                    ha="center",
+                    va="center",
+                    fontsize=6.5,
+                    clip_on=True,
+                )
+        elif ph == "X" and pid == REQUIREMENTS_PID and e.get("tid") in row_of_tid:
             start, dur = float(e["ts"]) / 1e6, float(e.get("dur", 0)) / 1e6
             y = y_of(row_of_tid[int(e["tid"])])
             name = str(e["name"])
@@ -564,14 +708,15 @@ def render_timeline(
                 edgecolor="black",
                 linewidth=0.4,
             )
-            if _fits(name, dur, end):
+            nested = has_children(e)
+            if _fits(name, dur, end, 0.85 if nested else 1.0):
                 ax.text(
                     start + dur / 2,
-                    y + 0.175,
+                    y + (0.34 if nested else 0.175),
                     name,
                     ha="center",
                     va="center",
-                    fontsize=8,
+                    fontsize=7 if nested else 8,
                     clip_on=True,
                 )
         elif ph == "X" and pid == COMMANDS_PID and e.get("cat") in ("suspended", "queued"):
@@ -689,6 +834,11 @@ def render_timeline(
     fig.savefig(target, dpi=110)
     return Timeline(path=target, rows=rows, commands=tuple(commands))
 
+
+# The children's lanes inside a holder bar (which spans y - 0.05 to y + 0.40): from just under
+# the strip that names the composition down to the bar's bottom.
+_CHILD_TOP = 0.29
+_CHILD_LANES = 0.33
 
 _PLOT_WIDTH_PX = 1250  # the axes' width at 13 in and 110 dpi, give or take the labels
 

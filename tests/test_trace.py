@@ -92,9 +92,23 @@ def instants(data: Mapping[str, Any], cat: str) -> list[tuple[int, str]]:
 
 def assert_one_holder_at_a_time(data: Mapping[str, Any]) -> None:
     for track in tracks(data, 1).values():
-        spans = sorted((start, end) for _, _, start, end in bars(data, 1, track))
+        spans = sorted((s, e) for _, cat, s, e in bars(data, 1, track) if cat == "holder")
         for (_, end), (start, _) in itertools.pairwise(spans):
             assert start >= end - 1e-9, f"two holders of {track} at once"
+
+
+def assert_slices_nest(data: Mapping[str, Any]) -> None:
+    """On every track, two slices are disjoint or one holds the other: what a trace viewer
+    needs to draw children under their composition (a partial overlap would break it)."""
+    for pid in (1, 2):
+        for track in tracks(data, pid).values():
+            spans = [(s, e, name) for name, _, s, e in bars(data, pid, track)]
+            for (s1, e1, n1), (s2, e2, n2) in itertools.combinations(spans, 2):
+                disjoint = e1 <= s2 + 1e-9 or e2 <= s1 + 1e-9
+                nested = (s1 <= s2 + 1e-9 and e2 <= e1 + 1e-9) or (
+                    s2 <= s1 + 1e-9 and e1 <= e2 + 1e-9
+                )
+                assert disjoint or nested, f"{n1!r} and {n2!r} overlap on {track}"
 
 
 async def test_suspension_shows_on_the_requirement_and_command_tracks(
@@ -240,13 +254,20 @@ async def test_the_demo_trace_is_valid_and_complete(tmp_path: Path) -> None:
         "vision align",
         "driver control",
     ]
-    assert [name for name, *_ in bars(data, 1, "arm")] == [
+    assert [name for name, cat, *_ in bars(data, 1, "arm") if cat == "holder"] == [
         "raise arm",
         "lower arm",
         "shoot",
         "raise arm",
     ]
+    # The composition's children, nested under its bar on the requirements they need.
+    assert [name for name, cat, *_ in bars(data, 1, "shooter") if cat == "child"] == [
+        "(spin up & aim arm)",
+        "spin up",
+        "feed",
+    ]
     assert_one_holder_at_a_time(data)
+    assert_slices_nest(data)
     ticks = instants(data, "tick")
     assert len(ticks) == result.snapshot.ticks.count == 450
     assert data["otherData"]["end_time"] == pytest.approx(9.0)

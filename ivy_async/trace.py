@@ -501,9 +501,9 @@ class TraceRecorder:
                             args,
                         )
                     )
-        # At one instant, the longer slice first, then the outer: a composition's bar before its
-        # children's, as the trace viewers nest them.
-        events.sort(key=lambda e: (e["ts"], -e.get("dur", 0.0), e["args"].get("depth", 0)))
+        # At one instant, the outer slice first: a composition's bar before its children's, as
+        # the trace viewers nest them.
+        events.sort(key=lambda e: (e["ts"], e["args"].get("depth", 0)))
         meta: list[TraceEvent] = []
         for pid, name in _PROCESSES.items():
             meta.append(

@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-.PHONY: demo test lint bench soak docs clean
+.PHONY: demo test test-long lint bench soak docs clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,19 +13,45 @@ $(STAMP): pyproject.toml
 	@rm -f $(VENV)/.installed-*
 	@touch $(STAMP)
 
-# The demo draws its timeline with matplotlib and has a live view in rich: the plot and live extras.
+# Each target below installs only the extras it needs, once per pyproject.toml (its stamp), and
+# nothing when `make lint` has installed everything already: `make demo` from a fresh clone
+# needs matplotlib and none of the toolchain.
+# The demo draws its timeline with matplotlib (the live view, `--live`, needs the live extra).
 DEMO_STAMP := $(VENV)/.demo-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-$(DEMO_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -e '.[plot,live]'
+$(DEMO_STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@test -f $(STAMP) || $(PY) -m pip install --quiet -e '.[plot]'
 	@rm -f $(VENV)/.demo-*
 	@touch $(DEMO_STAMP)
 
 demo: $(DEMO_STAMP)
 	$(PY) -m ivy_async demo
 
-test: $(STAMP)
-	$(PY) -m pytest --cov=ivy_async --cov-report=term-missing --cov-fail-under=95 -p no:cacheprovider
+# The functional suite needs the test tools and the extras its tests use (plot, live, nt,
+# robotpy), not the linters.
+TEST_STAMP := $(VENV)/.test-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+
+$(TEST_STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@test -f $(STAMP) || $(PY) -m pip install --quiet -e '.[test,plot,live,nt,robotpy]'
+	@rm -f $(VENV)/.test-*
+	@touch $(TEST_STAMP)
+
+# The whole functional suite, on asyncio and trio, on both cores (pytest-xdist), with the
+# coverage gate; the stateful suite at 100 general and 50 suspension scenarios per backend.
+# The long runs (the soak, and the stateful suite at CI's size) are `make test-long`.
+STATEFUL_EXAMPLES ?= 100
+
+test: $(TEST_STAMP)
+	IVY_STATEFUL_EXAMPLES=$(STATEFUL_EXAMPLES) $(PY) -m pytest -n 2 -m "not long" \
+	  --cov=ivy_async --cov-report=term-missing --cov-fail-under=95 -p no:cacheprovider
+
+# The long runs: the soak (25,000 ticks of churn per backend) and the stateful suite at the size
+# CI has always run it (2,000 general and 1,000 suspension scenarios per backend).
+test-long: $(TEST_STAMP)
+	IVY_STATEFUL_EXAMPLES=2000 $(PY) -m pytest -n 2 -p no:cacheprovider \
+	  tests/test_soak.py tests/test_stateful.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check ivy_async tests benchmarks

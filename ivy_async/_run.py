@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from ._driver import Strand
     from ._scheduler import Scheduler
 
-__all__ = ["Frames", "FrameWatcher", "Run"]
+__all__ = ["FrameWatcher", "Frames", "Run"]
 
 FrameWatcher = Callable[["Activation", bool], None]
 """Told ``(activation, True)`` when a frame starts and ``(activation, False)`` when it ends."""

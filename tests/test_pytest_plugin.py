@@ -56,48 +56,7 @@ def anyio_backend(request):
 """
 
 
-def _suite(pytester: pytest.Pytester, mark: str, conftest: str = "") -> None:
-    pytester.makepyfile(robot=ROBOT, test_robot=TESTS.replace("MARK", mark))
-    if conftest:
-        pytester.makeconftest(conftest)
-
-
-def _run(pytester: pytest.Pytester, *args: str) -> pytest.RunResult:
-    return pytester.runpytest_subprocess(
-        "-p", "no:cacheprovider", "-W", "error::pytest.PytestUnraisableExceptionWarning", *args
-    )
-
-
-@pytest.mark.parametrize("mode", ["strict", "auto"])
-def test_the_fixtures_work_under_pytest_asyncio(pytester: pytest.Pytester, mode: str) -> None:
-    _suite(pytester, "pytest.mark.asyncio")
-    result = _run(pytester, "-o", f"asyncio_mode={mode}")
-    result.assert_outcomes(passed=2)
-    result.stdout.no_fnmatch_line("*cancel scope in a different task*")
-
-
-def test_the_fixtures_work_under_anyio_on_both_backends(pytester: pytest.Pytester) -> None:
-    _suite(pytester, "pytest.mark.anyio", ANYIO_CONFTEST)
-    result = _run(pytester)
-    result.assert_outcomes(passed=4)
-
-
-def test_a_sync_test_asking_for_the_scheduler_is_told_what_to_mark(
-    pytester: pytest.Pytester,
-) -> None:
-    pytester.makepyfile("def test_forgot_the_mark(ivy_scheduler):\n    pass\n")
-    result = _run(pytester)
-    result.assert_outcomes(errors=1)
-    result.stdout.fnmatch_lines(
-        ["*ivy_scheduler needs an async test*mark it @pytest.mark.asyncio*or @pytest.mark.anyio*"]
-    )
-
-
-def test_the_natural_fixture_fails_under_pytest_asyncio_which_is_why_the_plugin_exists(
-    pytester: pytest.Pytester,
-) -> None:
-    pytester.makepyfile(
-        """
+NATURAL = """
 import pytest, pytest_asyncio
 from ivy_async import Scheduler
 from ivy_async.testing import VirtualClock
@@ -110,10 +69,58 @@ async def sched():
 
 
 @pytest.mark.asyncio
-async def test_passes_then_the_teardown_fails(sched):
+async def test_passes_then_its_teardown_fails(sched):
     await sched.tick()
 """
+
+FORGOT_THE_MARK = """
+def test_forgot_the_mark(ivy_scheduler):
+    pass
+"""
+
+
+def _suite(pytester: pytest.Pytester, mark: str, conftest: str = "") -> None:
+    pytester.makepyfile(robot=ROBOT, test_robot=TESTS.replace("MARK", mark))
+    if conftest:
+        pytester.makeconftest(conftest)
+
+
+def _run(pytester: pytest.Pytester, *args: str) -> pytest.RunResult:
+    # Both plugins are loaded in every run, as in a team's environment (anyio comes with
+    # ivy_async; pytest-asyncio is what most teams use).
+    return pytester.runpytest_subprocess(
+        "-p", "no:cacheprovider", "-W", "error::pytest.PytestUnraisableExceptionWarning", *args
     )
+
+
+def test_the_fixtures_work_under_pytest_asyncio_in_strict_mode(pytester: pytest.Pytester) -> None:
+    _suite(pytester, "pytest.mark.asyncio")
+    # In the same run: the fixture a team would write first, and a test that forgot its mark.
+    pytester.makepyfile(test_natural=NATURAL, test_unmarked=FORGOT_THE_MARK)
+    result = _run(pytester, "-o", "asyncio_mode=strict", "-rE")
+    result.assert_outcomes(passed=3, errors=2)
+    # The natural fixture: passes, then its teardown fails; the plugin's fixtures do not.
+    result.stdout.fnmatch_lines(
+        [
+            "*ERROR at teardown of test_passes_then_its_teardown_fails*",
+            "*cancel scope in a different task*",
+        ]
+    )
+    result.stdout.no_fnmatch_line("*ERROR at teardown of test_uses_the_scheduler*")
+    # The unmarked test is told what to do.
+    result.stdout.fnmatch_lines(
+        ["*ivy_scheduler needs an async test*mark it @pytest.mark.asyncio*or @pytest.mark.anyio*"]
+    )
+
+
+def test_the_fixtures_work_under_pytest_asyncio_in_auto_mode(pytester: pytest.Pytester) -> None:
+    _suite(pytester, "pytest.mark.asyncio")
+    result = _run(pytester, "-o", "asyncio_mode=auto")
+    result.assert_outcomes(passed=2)
+    result.stdout.no_fnmatch_line("*cancel scope in a different task*")
+
+
+def test_the_fixtures_work_under_anyio_on_both_backends(pytester: pytest.Pytester) -> None:
+    _suite(pytester, "pytest.mark.anyio", ANYIO_CONFTEST)
     result = _run(pytester)
-    result.assert_outcomes(passed=1, errors=1)
-    result.stdout.fnmatch_lines(["*cancel scope in a different task*"])
+    result.assert_outcomes(passed=4)

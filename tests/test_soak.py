@@ -9,7 +9,8 @@ import pytest
 
 from benchmarks.soak import check, counted_reports, soak
 
-pytestmark = pytest.mark.anyio
+# `make test-long` runs it; `make test` leaves it out.
+pytestmark = [pytest.mark.anyio, pytest.mark.long]
 
 TICKS = 25_000
 

@@ -6,8 +6,18 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
 .PHONY: demo test test-long lint bench soak docs clean
 
+# The virtual environment, made fast: without pip's bundled copy (ensurepip installs and
+# byte-compiles pip and setuptools, about 10 s), then pip put in by the system's pip when it
+# can (`pip --python`, pip >= 22.3), else by ensurepip after all.
+define make_venv
+	@test -x $(PY) || $(PYTHON) -m venv --without-pip $(VENV)
+	@$(PY) -m pip --version >/dev/null 2>&1 || \
+	  $(PYTHON) -m pip --python $(PY) install --quiet --no-compile pip >/dev/null 2>&1 || \
+	  $(PY) -m ensurepip --upgrade --default-pip >/dev/null
+endef
+
 $(STAMP): pyproject.toml
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(make_venv)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
 	@rm -f $(VENV)/.installed-*
@@ -15,13 +25,14 @@ $(STAMP): pyproject.toml
 
 # Each target below installs only the extras it needs, once per pyproject.toml (its stamp), and
 # nothing when `make lint` has installed everything already: `make demo` from a fresh clone
-# needs matplotlib and none of the toolchain.
+# needs matplotlib and none of the toolchain. PIP_NO_COMPILE: byte-compiling every file of numpy
+# and matplotlib at install time costs more than the demo; Python compiles what it imports.
 # The demo draws its timeline with matplotlib (the live view, `--live`, needs the live extra).
 DEMO_STAMP := $(VENV)/.demo-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
 $(DEMO_STAMP): pyproject.toml
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@test -f $(STAMP) || $(PY) -m pip install --quiet -e '.[plot]'
+	$(make_venv)
+	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PY) -m pip install --quiet -e '.[plot]'
 	@rm -f $(VENV)/.demo-*
 	@touch $(DEMO_STAMP)
 
@@ -33,8 +44,8 @@ demo: $(DEMO_STAMP)
 TEST_STAMP := $(VENV)/.test-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
 $(TEST_STAMP): pyproject.toml
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@test -f $(STAMP) || $(PY) -m pip install --quiet -e '.[test,plot,live,nt,robotpy]'
+	$(make_venv)
+	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PY) -m pip install --quiet -e '.[test,plot,live,nt,robotpy]'
 	@rm -f $(VENV)/.test-*
 	@touch $(TEST_STAMP)
 

@@ -60,8 +60,10 @@ test: $(TEST_STAMP)
 
 # The long runs: the soak (25,000 ticks of churn per backend) and the stateful suite at the size
 # CI has always run it (2,000 general and 1,000 suspension scenarios per backend).
+LONG_STATEFUL_EXAMPLES ?= 2000
+
 test-long: $(TEST_STAMP)
-	IVY_STATEFUL_EXAMPLES=2000 $(PY) -m pytest -n 2 -p no:cacheprovider \
+	IVY_STATEFUL_EXAMPLES=$(LONG_STATEFUL_EXAMPLES) $(PY) -m pytest -n 2 -p no:cacheprovider \
 	  tests/test_soak.py tests/test_stateful.py
 
 lint: $(STAMP)

@@ -18,11 +18,14 @@ from __future__ import annotations
 import copy
 import functools
 import inspect
+import linecache
+import re
 from collections.abc import Awaitable, Callable, Coroutine, Hashable, Iterable
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar, overload
 
+from ._current import current_target
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
-from ._errors import IvyTypeError
+from ._errors import CommandTypeError, IvyTypeError
 from ._validate import (
     callable_name,
     check_async_body,
@@ -465,20 +468,14 @@ class Command:
         runs in, else the open :class:`ivy_async.sync.SyncScheduler` of this thread; without one,
         :class:`SchedulerNotRunningError`.
         """
-        from .sync import current_target
-
         return current_target("schedule").schedule(self)
 
     def cancel(self) -> None:
         """``sched.cancel(self)`` on the current scheduler (see :meth:`schedule`)."""
-        from .sync import current_target
-
         current_target("cancel").cancel(self)
 
     def is_scheduled(self) -> bool:
         """``sched.is_scheduled(self)`` on the current scheduler (see :meth:`schedule`)."""
-        from .sync import current_target
-
         return current_target("is_scheduled").is_scheduled(self)
 
     # -- per run ---------------------------------------------------------------------------------
@@ -703,3 +700,32 @@ def command(
     if fn is None:
         return wrap
     return wrap(fn)
+
+
+def check_command(value: object, where: str) -> Any:
+    """``value`` itself if it is a ``Command``, else a ``CommandTypeError`` naming it."""
+    if not isinstance(value, Command):
+        raise CommandTypeError(value, where, _call_hint(value))
+    return value
+
+
+def _call_hint(value: object) -> str:
+    """``robot.arm_to()`` for ``robot.arm_to``, a plain callable (a factory of commands, or a
+    Command subclass) given where its result was meant; "" for anything else.
+
+    The expression is taken from the user's line when it is there (``robot.arm_to``), else from
+    the callable's own name.
+    """
+    if isinstance(value, type):
+        if not issubclass(value, Command):
+            return ""
+    elif not inspect.isroutine(value) or inspect.iscoroutinefunction(value):
+        return ""
+    name = getattr(value, "__name__", None)
+    if not isinstance(name, str) or not name.isidentifier():
+        return ""
+    filename, _, lineno = user_location().rpartition(":")
+    line = linecache.getline(filename, int(lineno)) if lineno.isdigit() else ""
+    spelled = re.search(rf"((?:[A-Za-z_]\w*\s*\.\s*)*{re.escape(name)})\b(?!\s*\()", line)
+    expression = re.sub(r"\s+", "", spelled.group(1)) if spelled else name
+    return f"{expression}()"

@@ -26,12 +26,10 @@ not even build the events.
 from __future__ import annotations
 
 import logging
-import threading
-import weakref
-from collections.abc import Callable, Hashable, Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import anyio
 import anyio.lowlevel
@@ -39,6 +37,7 @@ from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStre
 
 from ._enums import EndCondition, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError
+from ._validate import requirement_label as requirement_label
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -63,64 +62,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger("ivy_async")
-
-
-def requirement_label(requirement: Hashable) -> str:
-    """How a requirement is named in events, snapshots, traces, logs and NetworkTables.
-
-    A string is itself; an object with a string ``name`` attribute (a subsystem) is that name;
-    an object whose class has its own ``__repr__`` is that ``repr``. Anything else, a plain
-    subsystem object whose ``repr`` would be a memory address, is its class name, numbered from
-    the second object of that class: ``Elevator``, ``Elevator#2``. The number is given when an
-    object is first labelled (in practice, when the first command requiring it is made) and
-    never changes in that process; each class counts its own objects.
-
-    >>> class Elevator: ...
-    >>> left, right = Elevator(), Elevator()
-    >>> requirement_label(left), requirement_label(right), requirement_label(left)
-    ('Elevator', 'Elevator#2', 'Elevator')
-    """
-    if isinstance(requirement, str):
-        return requirement
-    name = getattr(requirement, "name", None)
-    if isinstance(name, str):
-        return name
-    if type(requirement).__repr__ is not object.__repr__:
-        return repr(requirement)
-    return _numbered_label(requirement)
-
-
-class _Numbering:
-    """The class-name labels given so far: per object, and how many per class."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.weak: weakref.WeakKeyDictionary[object, str] = weakref.WeakKeyDictionary()
-        self.strong: dict[object, str] = {}  # objects that cannot be weakly referenced
-        self.counts: weakref.WeakKeyDictionary[type, int] = weakref.WeakKeyDictionary()
-
-
-_numbering = _Numbering()
-
-
-def _numbered_label(requirement: object) -> str:
-    book = _numbering
-    table: Any = book.weak
-    try:
-        known: str | None = table.get(requirement)
-    except TypeError:
-        table = book.strong
-        known = table.get(requirement)
-    if known is not None:
-        return known
-    with book.lock:
-        known = table.get(requirement)
-        if known is None:
-            cls = type(requirement)
-            count = book.counts[cls] = book.counts.get(cls, 0) + 1
-            name = cls.__name__
-            known = table[requirement] = name if count == 1 else f"{name}#{count}"
-    return known
 
 
 def _name(run: Run | None) -> str:
@@ -284,6 +225,24 @@ class TickOverrun(Event):
         )
 
 
+@dataclass(frozen=True)
+class ClockStep(Event):
+    """The scheduler's clock stepped back, or jumped forward by more than a period.
+
+    ``step`` is in seconds: negative when the clock went back (the periodic loop re-anchored its
+    grid on the new time instead of waiting out the step), positive when it went forward (the
+    loop skipped the missed ticks instead of running them back to back). A forward step may
+    also be a wake-up that came that late.
+    """
+
+    step: float = 0.0
+
+    def __str__(self) -> str:
+        if self.step < 0:
+            return f"clock stepped back {-self.step:.3f} s: the periodic loop re-anchored"
+        return f"clock jumped forward {self.step:.3f} s: the periodic loop skipped the ticks missed"
+
+
 def _shared(run: Run | None, by: Run) -> str:
     shared = (frozenset() if run is None else run.requires) & by.requires
     return ", ".join(sorted(requirement_label(r) for r in shared)) or "?"
@@ -316,9 +275,13 @@ class EventBus:
     >>> unsubscribe()                                           # doctest: +SKIP
     """
 
-    __slots__ = ("_closed", "_delivering", "_streams", "_subscribers")
+    __slots__ = ("_closed", "_delivering", "_on_fatal", "_streams", "_subscribers")
 
-    def __init__(self) -> None:
+    def __init__(self, on_fatal: Callable[[BaseException], None] | None = None) -> None:
+        # Called with a KeyboardInterrupt (or other BaseException) a subscriber raised: the
+        # scheduler stops the program in order instead of the exception tearing through the
+        # decision that emitted the event.
+        self._on_fatal = on_fatal
         self._subscribers: list[tuple[Subscriber, tuple[type[Event], ...]]] = []
         self._streams: list[EventStream] = []
         self._closed = False
@@ -392,6 +355,11 @@ class EventBus:
                 logger.exception("event subscriber %r raised; unsubscribed", callback)
                 if entry in self._subscribers:
                     self._subscribers.remove(entry)
+            except BaseException as exc:  # Ctrl+C in a subscriber stops the program
+                on_fatal = self._on_fatal
+                if on_fatal is None:
+                    raise
+                on_fatal(exc)
 
     def close(self) -> None:
         """End every stream (after the events it holds); the scheduler calls this at shutdown."""

@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
+from ._command import check_command
 from ._enums import EndCondition, RunState
 from ._errors import CompositionError, RequirementError
-from ._validate import check_command
 
 if TYPE_CHECKING:
     from ._command import Activation, Command
@@ -66,7 +66,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
                 await _drive_program(ctx, activation)
         except anyio.get_cancelled_exc_class():
             raise
-        except Exception:
+        except BaseException:  # KeyboardInterrupt too: the child raised it, so it ends ERROR
             condition = EndCondition.ERROR
             raise
         else:

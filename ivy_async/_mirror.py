@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Literal, TypeVar
 
 import anyio
 
+from ._current import in_async_code
 from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
 from ._events import (
     Ended,
@@ -46,7 +47,7 @@ from ._events import (
     requirement_label,
 )
 from ._scheduler import Scheduler
-from .sync import SyncScheduler, _in_async_code
+from .sync import SyncScheduler
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -141,7 +142,7 @@ class Mirror:
         def start() -> None:
             task_group.start_soon(self._watch, name=name)
 
-        if _in_async_code():
+        if in_async_code():
             return start
         if isinstance(given, SyncScheduler):
 
@@ -249,10 +250,11 @@ class Mirror:
     def _put_clocks(self, now: float) -> None:
         sched = self._sched
         self._put("time", "double", now, now)
-        self._put("ticks/count", "int", sched._tick_count, now)
-        self._put("ticks/overruns", "int", sched._overruns, now)
-        self._put("ticks/last_ms", "double", sched._tick_last * 1e3, now)
-        self._put("ticks/max_ms", "double", sched._tick_max * 1e3, now)
+        ticks = sched.statistics().ticks
+        self._put("ticks/count", "int", ticks.count, now)
+        self._put("ticks/overruns", "int", ticks.overruns, now)
+        self._put("ticks/last_ms", "double", ticks.last * 1e3, now)
+        self._put("ticks/max_ms", "double", ticks.max * 1e3, now)
 
     def _full_update(self, snap: Snapshot, now: float) -> None:
         runs = snap.runs

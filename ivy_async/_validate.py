@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import enum
 import inspect
-import linecache
 import math
 import os
-import re
 import sys
+import threading
+import weakref
 from collections.abc import Callable, Hashable, Iterable
 from typing import Any, TypeVar
 
-from ._errors import CommandTypeError, IvyTypeError, IvyValueError, RequirementError
-from ._events import requirement_label
+from ._errors import IvyTypeError, IvyValueError, RequirementError
 
 E = TypeVar("E", bound=enum.Enum)
 
@@ -22,36 +21,62 @@ _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 _EXAMPLES_DIR = os.path.join(_PACKAGE_DIR, "examples") + os.sep
 
 
-def check_command(value: object, where: str) -> Any:
-    from ._command import Command
+def requirement_label(requirement: Hashable) -> str:
+    """How a requirement is named in events, snapshots, traces, logs and NetworkTables.
 
-    if not isinstance(value, Command):
-        raise CommandTypeError(value, where, _call_hint(value))
-    return value
+    A string is itself; an object with a string ``name`` attribute (a subsystem) is that name;
+    an object whose class has its own ``__repr__`` is that ``repr``. Anything else, a plain
+    subsystem object whose ``repr`` would be a memory address, is its class name, numbered from
+    the second object of that class: ``Elevator``, ``Elevator#2``. The number is given when an
+    object is first labelled (in practice, when the first command requiring it is made) and
+    never changes in that process; each class counts its own objects.
 
-
-def _call_hint(value: object) -> str:
-    """``robot.arm_to()`` for ``robot.arm_to``, a plain callable (a factory of commands, or a
-    Command subclass) given where its result was meant; "" for anything else.
-
-    The expression is taken from the user's line when it is there (``robot.arm_to``), else from
-    the callable's own name.
+    >>> class Elevator: ...
+    >>> left, right = Elevator(), Elevator()
+    >>> requirement_label(left), requirement_label(right), requirement_label(left)
+    ('Elevator', 'Elevator#2', 'Elevator')
     """
-    from ._command import Command
+    if isinstance(requirement, str):
+        return requirement
+    name = getattr(requirement, "name", None)
+    if isinstance(name, str):
+        return name
+    if type(requirement).__repr__ is not object.__repr__:
+        return repr(requirement)
+    return _numbered_label(requirement)
 
-    if isinstance(value, type):
-        if not issubclass(value, Command):
-            return ""
-    elif not inspect.isroutine(value) or inspect.iscoroutinefunction(value):
-        return ""
-    name = getattr(value, "__name__", None)
-    if not isinstance(name, str) or not name.isidentifier():
-        return ""
-    filename, _, lineno = user_location().rpartition(":")
-    line = linecache.getline(filename, int(lineno)) if lineno.isdigit() else ""
-    spelled = re.search(rf"((?:[A-Za-z_]\w*\s*\.\s*)*{re.escape(name)})\b(?!\s*\()", line)
-    expression = re.sub(r"\s+", "", spelled.group(1)) if spelled else name
-    return f"{expression}()"
+
+class _Numbering:
+    """The class-name labels given so far: per object, and how many per class."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.weak: weakref.WeakKeyDictionary[object, str] = weakref.WeakKeyDictionary()
+        self.strong: dict[object, str] = {}  # objects that cannot be weakly referenced
+        self.counts: weakref.WeakKeyDictionary[type, int] = weakref.WeakKeyDictionary()
+
+
+_numbering = _Numbering()
+
+
+def _numbered_label(requirement: object) -> str:
+    book = _numbering
+    table: Any = book.weak
+    try:
+        known: str | None = table.get(requirement)
+    except TypeError:
+        table = book.strong
+        known = table.get(requirement)
+    if known is not None:
+        return known
+    with book.lock:
+        known = table.get(requirement)
+        if known is None:
+            cls = type(requirement)
+            count = book.counts[cls] = book.counts.get(cls, 0) + 1
+            name = cls.__name__
+            known = table[requirement] = name if count == 1 else f"{name}#{count}"
+    return known
 
 
 def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:

@@ -9,6 +9,7 @@ one readable line. See ``docs/observability.md``.
 
 from __future__ import annotations
 
+from ._events import ClockStep as ClockStep
 from ._events import Ended as Ended
 from ._events import Event as Event
 from ._events import EventBus as EventBus
@@ -28,10 +29,12 @@ from ._events import requirement_label as requirement_label
 from ._snapshot import FrameSnapshot as FrameSnapshot
 from ._snapshot import RequirementSnapshot as RequirementSnapshot
 from ._snapshot import RunSnapshot as RunSnapshot
+from ._snapshot import SchedulerStatistics as SchedulerStatistics
 from ._snapshot import Snapshot as Snapshot
 from ._snapshot import TickStatistics as TickStatistics
 
 __all__ = (
+    "ClockStep",
     "Ended",
     "Event",
     "EventBus",
@@ -45,6 +48,7 @@ __all__ = (
     "Resumed",
     "RunSnapshot",
     "Scheduled",
+    "SchedulerStatistics",
     "Snapshot",
     "Started",
     "Subscriber",

@@ -39,7 +39,8 @@ from typing import Any
 
 import pytest
 
-from ._scheduler import Scheduler, _current
+from ._current import scheduler_var
+from ._scheduler import Scheduler
 from .testing import VirtualClock
 
 try:
@@ -115,12 +116,12 @@ async def _hosted(sched: Scheduler) -> AsyncIterator[Scheduler]:
         task.result()
     # The host's context holds the current scheduler; the test's must too, for
     # current_scheduler() and cmd.schedule().
-    token = _current.set(sched)
+    token = scheduler_var.set(sched)
     try:
         yield sched
     finally:
         with contextlib.suppress(ValueError):  # a teardown run in another context
-            _current.reset(token)
+            scheduler_var.reset(token)
         stop.set_result(None)
         await task  # shutdown: every run ends; a kept command failure is raised here
 

@@ -1,4 +1,5 @@
-"""The sync bridge's read-only views: ``snapshot()`` and ``events``, as on the async scheduler.
+"""The sync bridge's read-only views: ``snapshot()``, ``statistics()`` and ``events``, as on the
+async scheduler.
 
 The bridge runs its own asyncio loop in the caller's thread, so these are plain tests (no
 backend to choose).
@@ -36,6 +37,16 @@ def test_snapshot_shows_who_runs_and_who_is_suspended(sync: SyncScheduler) -> No
     assert snap.holder("arm") == "score"
     assert snap.ticks.count == 1
     assert snap == sync.scheduler.snapshot()
+
+
+def test_statistics_count_what_runs(sync: SyncScheduler) -> None:
+    log = Log()
+    sync.schedule(ticking(log, "hold", requires=("arm",), interrupted=InterruptedBehavior.SUSPEND))
+    sync.schedule(ticking(log, "score", requires=("arm",), priority=1))
+    sync.tick()
+    stats = sync.statistics()
+    assert (stats.running, stats.suspended) == (1, 1)
+    assert stats == sync.scheduler.statistics()
 
 
 def test_events_are_the_scheduler_events(sync: SyncScheduler) -> None:

@@ -396,7 +396,7 @@ class Command:
 
         This **replaces** the command's own end hook (the one given as ``on_end=``, or set
         before): a command has one. To add clean-up without losing the hook it already has (a
-        log line beside the motor stop), use :meth:`finally_do` or :meth:`handle_interrupt`,
+        log line beside the motor stop), use ``finally_do`` or ``handle_interrupt``,
         which stack, and which ``set_end`` leaves in place.
         """
         return self._derive(_on_end=check_optional_hook(fn, self._name, "end"))
@@ -418,7 +418,7 @@ class Command:
         """Also call ``fn()`` after the command's own end hook when a run ends INTERRUPTED.
 
         Not on a natural end, an error or a suspension. Stacks with other ``handle_interrupt``
-        and :meth:`finally_do` hooks, in the order added; ``fn`` may be async. commands2's
+        and ``finally_do`` hooks, in the order added; ``fn`` may be async. commands2's
         ``handleInterrupt``.
 
         >>> intake_until_piece = spin_intake.handle_interrupt(intake.retract)

@@ -3,7 +3,7 @@
 pytest loads it by itself once ivy_async is installed (the ``pytest11`` entry point named
 ``ivy_async``); nothing to add to a ``conftest.py``. Both fixtures are fresh for each test.
 
-- ``ivy_clock``: a :class:`~ivy_async.testing.VirtualClock` at 0.0.
+- ``ivy_clock``: a ``VirtualClock`` at 0.0.
 - ``ivy_scheduler``: a started ``Scheduler(period=None, clock=ivy_clock,
   propagate_failures=True)``; after the test it is shut down, every run ended with its hooks. A
   command that raises fails the test at the next ``tick()``/``settle()``; override the
@@ -24,7 +24,7 @@ fixture does just that. pytest-asyncio runs an async fixture's setup and its tea
 separate tasks, and leaving the scheduler there fails with anyio's "Attempted to exit cancel
 scope in a different task than it was entered in". So under pytest-asyncio the scheduler is
 entered and left by a *host* task of its own, which waits in between; the test calls it from
-its own task, as :class:`~ivy_async.sync.SyncScheduler` calls the scheduler it hosts.
+its own task, as ``SyncScheduler`` calls the scheduler it hosts.
 
 The two plugins also disagree on which async fixtures are theirs, so ``ivy_scheduler`` itself is
 a plain fixture that asks for the async one of whichever plugin runs the test.
@@ -53,7 +53,7 @@ __all__ = ("ivy_clock", "ivy_scheduler", "ivy_scheduler_options")
 
 @pytest.fixture
 def ivy_clock() -> VirtualClock:
-    """A fresh :class:`~ivy_async.testing.VirtualClock` at 0.0; ``ivy_scheduler`` runs on it."""
+    """A fresh ``VirtualClock`` at 0.0; ``ivy_scheduler`` runs on it."""
     return VirtualClock()
 
 

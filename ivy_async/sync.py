@@ -264,7 +264,7 @@ class SyncScheduler:
 
     @property
     def events(self) -> EventBus:
-        """The typed event stream of the scheduler inside (see :class:`~ivy_async.Scheduler`).
+        """The typed event stream of the scheduler inside (see ``Scheduler``).
 
         Subscribe a callback; it is called from inside ``tick()``, in this thread:
 

@@ -1,7 +1,7 @@
 """Helpers for testing robot code: a virtual clock, ``advance()``, and the pytest fixtures.
 
-Installing ivy_async installs a pytest plugin (:mod:`ivy_async.pytest_plugin`) with two fixtures,
-``ivy_clock`` (a :class:`VirtualClock`) and ``ivy_scheduler`` (a started, manually ticked
+Installing ivy_async installs a pytest plugin (``pytest_plugin``) with two fixtures,
+``ivy_clock`` (a ``VirtualClock``) and ``ivy_scheduler`` (a started, manually ticked
 scheduler on that clock), for ``@pytest.mark.asyncio`` and ``@pytest.mark.anyio`` tests alike:
 
 >>> @pytest.mark.asyncio                                     # doctest: +SKIP
@@ -31,7 +31,7 @@ from ._validate import check_seconds
 __all__ = ("VirtualClock", "advance")
 
 MANUAL_STEP = 0.02
-"""The step of :func:`advance` on a manually ticked scheduler: a robot loop's 20 ms."""
+"""The step of ``advance`` on a manually ticked scheduler: a robot loop's 20 ms."""
 
 # Ticks are counted down from seconds / step; this much below a whole number is float noise
 # (1.0 / 0.02 is 50.00000000000001), not a tick more.
@@ -41,7 +41,7 @@ _EPSILON = 1e-9
 async def advance(scheduler: Scheduler, seconds: float, *, step: float | None = None) -> int:
     """Let ``seconds`` of scheduler time pass, ticking, and return how many ticks ran.
 
-    The scheduler must run on a :class:`VirtualClock`. A manually ticked one
+    The scheduler must run on a ``VirtualClock``. A manually ticked one
     (``period=None``) is ticked every ``step`` seconds (default 0.02): the clock moves by
     ``step``, then one tick runs, until ``seconds`` have passed (``advance(s, 1.0)`` is 50
     ticks, the last at 1.0 s). A periodic one ticks itself, moving the clock one period per

@@ -121,6 +121,7 @@ class Group:
         "dirty",
         "errors",
         "failure",
+        "frame",
         "holding",
         "is_dirty",
         "kind",
@@ -143,6 +144,7 @@ class Group:
         self.run_ = run
         self.sched = run._sched
         self.root = ctx._strand
+        self.frame = ctx._frame  # the group's own frame: its children's parent
         self.kind = kind
         self.children = children
         self.status = [_Status.PENDING] * count
@@ -403,7 +405,8 @@ class Group:
             self.status[i], self.errors[i] = _Status.FAILED, exc
             self._over(strand)
             return
-        ctx = Context(run, strand)
+        activation.parent = self.frame
+        ctx = Context(run, strand, activation)
         body = activation.body
         coro = body(ctx) if body is not None else _drive_program(ctx, activation)
         run._frames.append(activation)

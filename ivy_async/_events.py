@@ -26,7 +26,7 @@ not even build the events.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Hashable, Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import TYPE_CHECKING
@@ -37,6 +37,7 @@ from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStre
 
 from ._enums import EndCondition, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError
+from ._validate import requirement_label as requirement_label
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -61,18 +62,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger("ivy_async")
-
-
-def requirement_label(requirement: Hashable) -> str:
-    """How a requirement is named in events, snapshots and traces.
-
-    A string is itself; an object with a string ``name`` attribute (a subsystem) is that name;
-    anything else is its ``repr``.
-    """
-    if isinstance(requirement, str):
-        return requirement
-    name = getattr(requirement, "name", None)
-    return name if isinstance(name, str) else repr(requirement)
 
 
 def _name(run: Run | None) -> str:

@@ -54,6 +54,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
         # after the resumption) or delivers the end.
         await ctx.tick()
     activation = cmd._activate(run)
+    activation.parent, ctx._frame = ctx._frame, activation
     run._frames.append(activation)
     condition = EndCondition.INTERRUPTED
     token = _nesting.set(depth + 1)
@@ -72,6 +73,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
             condition = EndCondition.NATURALLY
     finally:
         _nesting.reset(token)
+        ctx._frame = activation.parent
         run._frames.remove(activation)
         with anyio.CancelScope(shield=True):
             await _end_frame(sched, run, activation, condition, ctx._strand)
@@ -94,9 +96,11 @@ async def _end_frame(
     sched: Any, run: Any, activation: Activation, condition: EndCondition, strand: Any
 ) -> None:
     calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
+    # The child is named in the label, so a hook that raises is reported as the child's.
+    name = activation.command.name if activation.command is not None else "child"
     if activation.program is not None and condition is not EndCondition.NATURALLY:
-        calls.append(("stop", activation.program.stop, (condition,)))
+        calls.append((f"stop of {name!r}", activation.program.stop, (condition,)))
     if activation.on_end is not None:
-        calls.append((f"end({condition.name})", activation.on_end, (condition,)))
+        calls.append((f"end({condition.name}) of {name!r}", activation.on_end, (condition,)))
     for label, awaitable in sched._call_hooks(run, calls):
         await sched._await_hook(run, label, awaitable, strand)

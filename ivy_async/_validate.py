@@ -7,6 +7,8 @@ import inspect
 import math
 import os
 import sys
+import threading
+import weakref
 from collections.abc import Callable, Hashable, Iterable
 from typing import Any, TypeVar
 
@@ -17,6 +19,64 @@ E = TypeVar("E", bound=enum.Enum)
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 # The bundled examples (the demo) are user code: errors and traces should point into them.
 _EXAMPLES_DIR = os.path.join(_PACKAGE_DIR, "examples") + os.sep
+
+
+def requirement_label(requirement: Hashable) -> str:
+    """How a requirement is named in events, snapshots, traces, logs and NetworkTables.
+
+    A string is itself; an object with a string ``name`` attribute (a subsystem) is that name;
+    an object whose class has its own ``__repr__`` is that ``repr``. Anything else, a plain
+    subsystem object whose ``repr`` would be a memory address, is its class name, numbered from
+    the second object of that class: ``Elevator``, ``Elevator#2``. The number is given when an
+    object is first labelled (in practice, when the first command requiring it is made) and
+    never changes in that process; each class counts its own objects.
+
+    >>> class Elevator: ...
+    >>> left, right = Elevator(), Elevator()
+    >>> requirement_label(left), requirement_label(right), requirement_label(left)
+    ('Elevator', 'Elevator#2', 'Elevator')
+    """
+    if isinstance(requirement, str):
+        return requirement
+    name = getattr(requirement, "name", None)
+    if isinstance(name, str):
+        return name
+    if type(requirement).__repr__ is not object.__repr__:
+        return repr(requirement)
+    return _numbered_label(requirement)
+
+
+class _Numbering:
+    """The class-name labels given so far: per object, and how many per class."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.weak: weakref.WeakKeyDictionary[object, str] = weakref.WeakKeyDictionary()
+        self.strong: dict[object, str] = {}  # objects that cannot be weakly referenced
+        self.counts: weakref.WeakKeyDictionary[type, int] = weakref.WeakKeyDictionary()
+
+
+_numbering = _Numbering()
+
+
+def _numbered_label(requirement: object) -> str:
+    book = _numbering
+    table: Any = book.weak
+    try:
+        known: str | None = table.get(requirement)
+    except TypeError:
+        table = book.strong
+        known = table.get(requirement)
+    if known is not None:
+        return known
+    with book.lock:
+        known = table.get(requirement)
+        if known is None:
+            cls = type(requirement)
+            count = book.counts[cls] = book.counts.get(cls, 0) + 1
+            name = cls.__name__
+            known = table[requirement] = name if count == 1 else f"{name}#{count}"
+    return known
 
 
 def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:
@@ -33,6 +93,9 @@ def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:
                 "use the subsystem object itself or a string name"
             ) from None
         out.append(req)
+        # Number a plain subsystem's label now, in the order commands are made, so that
+        # `Elevator` and `Elevator#2` do not depend on which one a trace happens to see first.
+        requirement_label(req)
     return frozenset(out)
 
 
@@ -80,6 +143,19 @@ def check_async_body(value: object, where: str) -> Callable[..., Any]:
         raise IvyTypeError(
             f"{where}: body {fn!r} is not an async function; write `async def body(ctx): ...`"
         )
+    try:
+        signature = inspect.signature(fn)
+    except (TypeError, ValueError):  # pragma: no cover - a callable without a signature
+        return fn
+    try:
+        signature.bind(None)
+    except TypeError:
+        name = callable_name(fn, "body")
+        params = ", ".join(signature.parameters)
+        raise IvyTypeError(
+            f"{where}: async def {name}({params}) must take the context as its one argument: "
+            f"write `async def {name}(ctx: Context)` and use `await ctx.tick()` in it"
+        ) from None
     return fn
 
 

@@ -60,7 +60,9 @@ if TYPE_CHECKING:
     from ._clock import Clock
     from ._command import Command
     from ._current import Target
+    from ._events import EventBus
     from ._run import Run
+    from ._snapshot import SchedulerStatistics, Snapshot
 
 __all__ = ("SyncScheduler",)
 
@@ -257,6 +259,38 @@ class SyncScheduler:
         """Default command of ``requirement`` (see :meth:`Scheduler.set_default`)."""
         self._check("set_default")
         self._sched.set_default(requirement, cmd)
+
+    # -- read-only views of the scheduler inside ---------------------------------------------------
+
+    @property
+    def events(self) -> EventBus:
+        """The typed event stream of the scheduler inside (see ``Scheduler``).
+
+        Subscribe a callback; it is called from inside ``tick()``, in this thread:
+
+        >>> with SyncScheduler() as sched:                      # doctest: +SKIP
+        ...     sched.events.subscribe(lambda event: print(event))
+        ...     sched.schedule(raise_arm)                       # prints "raise_arm scheduled"...
+        """
+        return self._sched.events
+
+    def snapshot(self) -> Snapshot:
+        """A frozen picture of now: who runs, waits and holds what, and the tick statistics.
+
+        >>> def robotPeriodic(self) -> None:                     # doctest: +SKIP
+        ...     self.sched.tick()
+        ...     holder = self.sched.snapshot().holder("arm")
+        ...     wpilib.SmartDashboard.putString("arm", holder or "-")
+        """
+        return self._sched.snapshot()
+
+    def statistics(self) -> SchedulerStatistics:
+        """Counts of now: ticks, runs, tables and owed work (see ``Scheduler.statistics``).
+
+        >>> sched.tick()                                         # doctest: +SKIP
+        >>> wpilib.SmartDashboard.putNumber("running", sched.statistics().running)
+        """
+        return self._sched.statistics()
 
     # -- shutdown --------------------------------------------------------------------------------
 

@@ -99,6 +99,23 @@ finally:
 """
 
 
+# What a robot program may print before it is ready: here the warning a periodic scheduler logs
+# (to stderr, merged into the output) when its first tick overruns, which it does when that tick
+# runs a busy command's start segment and first slice back to back on a loaded machine.
+EARLY_OUTPUT = """
+import logging
+import time
+
+logging.getLogger("ivy_async").warning("tick 1 took 26.4 ms (period 20.0 ms)")
+print("ready", flush=True)
+try:
+    while True:
+        time.sleep(0.01)
+except KeyboardInterrupt:
+    print("KeyboardInterrupt", flush=True)
+"""
+
+
 def interrupt(tmp_path: Path, program: str, *args: str) -> tuple[float, str]:
     """Run ``program``, send SIGINT once it is ready; return (seconds to exit, output)."""
     script = tmp_path / "robot.py"
@@ -110,14 +127,23 @@ def interrupt(tmp_path: Path, program: str, *args: str) -> tuple[float, str]:
         text=True,
     )
     assert proc.stdout is not None
+    before = ""  # what it printed up to "ready": part of its output, not a failed handshake
     try:
-        first = proc.stdout.readline()
-        assert first.strip() == "ready", first + proc.stdout.read()
+        # Not just the first line: a line may come before "ready" (stderr is merged, so the
+        # overrun warning of a slow first tick, say). Taking the first line for the handshake
+        # failed the test without ever sending the signal (and blocked reading the rest of a
+        # program that runs until its faulthandler timeout).
+        while True:
+            line = proc.stdout.readline()
+            assert line, before  # it exited before it was ready
+            before += line
+            if line.strip() == "ready":
+                break
         time.sleep(0.2)  # let it run some ticks: this is the robot doing its work, not a sync
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=5)
-        return time.monotonic() - sent, out
+        return time.monotonic() - sent, before + out
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -141,3 +167,13 @@ def test_ctrl_c_stops_a_sync_scheduler_robot_loop(tmp_path: Path, attempt: int) 
 @pytest.mark.parametrize("attempt", range(TRIES))
 def test_ctrl_c_stops_a_periodic_scheduler(tmp_path: Path, backend: str, attempt: int) -> None:
     check(*interrupt(tmp_path, PERIODIC, backend))
+
+
+def test_output_before_ready_is_kept_and_the_signal_still_sent(tmp_path: Path) -> None:
+    elapsed, out = interrupt(tmp_path, EARLY_OUTPUT)
+    assert elapsed < 1.0, out
+    assert out.splitlines() == [
+        "tick 1 took 26.4 ms (period 20.0 ms)",
+        "ready",
+        "KeyboardInterrupt",
+    ]

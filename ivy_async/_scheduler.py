@@ -72,8 +72,9 @@ from ._events import (
     TickOverrun,
     reentry_error,
 )
-from ._park import TickGate, Timers
+from ._park import TickGate, Timers, current_backend
 from ._run import Run
+from ._sigint import guard_trio_sigint
 from ._snapshot import Snapshot, take_snapshot
 from ._validate import check_command, check_seconds, user_location
 
@@ -187,6 +188,7 @@ class Scheduler:
         self._host_calls = 0
         self._last_time = 0.0
         self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
+        self._unguard_sigint: Callable[[], None] | None = None
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -198,6 +200,10 @@ class Scheduler:
         self._cancelled_exc = anyio.get_cancelled_exc_class()
         self._tg = anyio.create_task_group()
         await self._tg.__aenter__()
+        if current_backend() == "trio":
+            # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
+            # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).
+            self._unguard_sigint = guard_trio_sigint()
         self._open = True
         self._token = _current.set(self)
         self._tg.start_soon(self._reactor, name="ivy_async reactor")
@@ -221,7 +227,11 @@ class Scheduler:
             self._open = False
             self.events.close()  # every run has ended: event streams end too
             self._tg.cancel_scope.cancel()
-            await self._tg.__aexit__(None, None, None)
+            try:
+                await self._tg.__aexit__(None, None, None)
+            finally:
+                if self._unguard_sigint is not None:
+                    self._unguard_sigint()  # trio's own handler again
             if self._token is not None:
                 _current.reset(self._token)
         fatal = self._fatal

@@ -45,7 +45,6 @@ import asyncio
 import contextvars
 import logging
 import signal
-import sysconfig
 import threading
 from collections.abc import Callable, Coroutine, Hashable
 from types import FrameType, TracebackType
@@ -53,6 +52,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from ._errors import IvyError, SchedulerNotRunningError
 from ._scheduler import Scheduler, current_scheduler
+from ._sigint import in_command_code as _in_command_code
 
 if TYPE_CHECKING:
     from ._bindings import Binding
@@ -324,25 +324,6 @@ class SyncScheduler:
 
 def _raise_keyboard_interrupt() -> None:
     raise KeyboardInterrupt
-
-
-# Modules whose code keeps the scheduler's and the event loop's bookkeeping: Ctrl+C waits for a
-# point between two callbacks rather than interrupting them. (ivy_async.examples is user code.)
-_BOOKKEEPING = ("ivy_async", "asyncio", "anyio", "sniffio")
-_STDLIB = sysconfig.get_paths()["stdlib"]
-
-
-def _in_command_code(frame: FrameType | None) -> bool:
-    """True if the innermost frame that is not the standard library's is the user's code."""
-    while frame is not None:
-        module = frame.f_globals.get("__name__", "")
-        top = module.partition(".")[0]
-        if top in _BOOKKEEPING and not module.startswith("ivy_async.examples"):
-            return False
-        if not frame.f_code.co_filename.startswith(_STDLIB):
-            return True
-        frame = frame.f_back
-    return False
 
 
 def _in_async_code() -> bool:

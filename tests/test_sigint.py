@@ -116,8 +116,44 @@ except KeyboardInterrupt:
 """
 
 
-def interrupt(tmp_path: Path, program: str, *args: str) -> tuple[float, str]:
-    """Run ``program``, send SIGINT once it is ready; return (seconds to exit, output)."""
+# trio: the signal arrives in ivy_async's bookkeeping, in TickGate.release after it counted a
+# strand and before the tick adds that count to the busy count (the handler is called as Python
+# would call it there). Raised there, it left the count one short and the shutdown waited for it
+# forever, every end hook already called; it must be deferred to the host instead.
+IN_BOOKKEEPING = """
+import anyio
+from ivy_async import Scheduler
+
+
+async def main():
+    async with Scheduler(period=0.02) as sched:
+        sched.schedule(ARM)
+        sched.schedule(DRIVE)
+        await sched.settle()
+        gate = sched._gate
+        reschedule = gate._reschedule
+
+        def interrupted(task):
+            gate._reschedule = reschedule
+            signal.getsignal(signal.SIGINT)(signal.SIGINT, sys._getframe(1))
+            reschedule(task)
+
+        print("ready", flush=True)
+        gate._reschedule = interrupted
+        await anyio.sleep_forever()
+
+try:
+    anyio.run(main, backend="trio")
+finally:
+    print("motors", motors, flush=True)
+"""
+
+
+def interrupt(tmp_path: Path, program: str, *args: str, send: bool = True) -> tuple[float, str]:
+    """Run ``program``, send SIGINT once it is ready; return (seconds to exit, output).
+
+    With ``send=False`` the program interrupts itself: the time is from its "ready" line.
+    """
     script = tmp_path / "robot.py"
     script.write_text(textwrap.dedent(COMMANDS) + textwrap.dedent(program))
     proc = subprocess.Popen(
@@ -139,9 +175,11 @@ def interrupt(tmp_path: Path, program: str, *args: str) -> tuple[float, str]:
             before += line
             if line.strip() == "ready":
                 break
-        time.sleep(0.2)  # let it run some ticks: this is the robot doing its work, not a sync
+        if send:
+            time.sleep(0.2)  # let it run some ticks: this is the robot doing its work, not a sync
         sent = time.monotonic()
-        proc.send_signal(signal.SIGINT)
+        if send:
+            proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=5)
         return time.monotonic() - sent, before + out
     finally:
@@ -177,3 +215,7 @@ def test_output_before_ready_is_kept_and_the_signal_still_sent(tmp_path: Path) -
         "ready",
         "KeyboardInterrupt",
     ]
+
+
+def test_ctrl_c_in_the_schedulers_bookkeeping_is_deferred_on_trio(tmp_path: Path) -> None:
+    check(*interrupt(tmp_path, IN_BOOKKEEPING, send=False))

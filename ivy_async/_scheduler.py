@@ -455,7 +455,8 @@ class Scheduler:
         up to their next await. Foreign awaits (a socket read) are not waited for.
         """
         self._check_open("settle")
-        await self._raise_fatal()
+        if self._fatal is not None:  # (no coroutine per call on the hot path)
+            await self._raise_fatal()
         caller = inside.get()
         if caller is not None and caller.strand is not None:
             await self._settle_inside(caller.strand)
@@ -467,7 +468,8 @@ class Scheduler:
                 await anyio.lowlevel.checkpoint()
         finally:
             self._host_calls -= 1
-        await self._raise_fatal()
+        if self._fatal is not None:  # (no coroutine per call on the hot path)
+            await self._raise_fatal()
         self._raise_failure()
 
     async def _settle_inside(self, strand: Strand) -> None:
@@ -515,13 +517,15 @@ class Scheduler:
             )
         if self._ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
-        await self._raise_fatal()
+        if self._fatal is not None:  # (no coroutine per call on the hot path)
+            await self._raise_fatal()
         self._host_calls += 1
         try:
             await self._tick()
         finally:
             self._host_calls -= 1
-        await self._raise_fatal()
+        if self._fatal is not None:  # (no coroutine per call on the hot path)
+            await self._raise_fatal()
         self._raise_failure()
 
     # -- the tick --------------------------------------------------------------------------------

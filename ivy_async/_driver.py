@@ -85,6 +85,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     gate = sched._gate
     shared_gate = gate.bind() == "asyncio"
     slow = sched._slow_threshold
+    watch = sched._watch  # the stall watchdog reads what the loop executes from this record
     clock = perf_counter
     send: Any = None
     error: BaseException | None = None
@@ -92,12 +93,17 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
         strand.executing = True
         run._executing += 1
         started = clock()
+        if watch is not None:
+            watch.since = started
+            watch.who = run
         try:
             yielded = coro.send(send) if error is None else coro.throw(error)
         except StopIteration as stop:
             return stop.value
         finally:
             # The slice is over however it ended.
+            if watch is not None:
+                watch.who = None
             strand.executing = False
             run._executing -= 1
             elapsed = clock() - started

@@ -16,6 +16,7 @@ __all__ = [
     "IvyValueError",
     "RequirementError",
     "SchedulerNotRunningError",
+    "StallError",
 ]
 
 
@@ -65,4 +66,44 @@ class HookTimeoutError(IvyError, TimeoutError):
         super().__init__(
             f"{hook} of {command!r} did not return within {bound:g} s and was abandoned; "
             "its requirements were released anyway"
+        )
+
+
+class StallError(IvyError, TimeoutError):
+    """Raised inside a command's code that held the event loop past the stall threshold.
+
+    Only with ``Scheduler(stall_action="fail")``: the stall watchdog raises it in the loop thread,
+    in the line the command was executing, so the command ends with ``end(ERROR)`` (FAILED, with
+    this as ``run.exception``) while every other command carries on. A hook that stalls is cut
+    short the same way and reported; its run ends or suspends as already decided.
+
+    >>> run.exception                                   # doctest: +SKIP
+    StallError("'spin up' (body) held the event loop for 104 ms at shooter.py:41 in spin_up() ...")
+
+    ``command``, ``what`` (body, start, step or the hook), ``where`` (``file:line``),
+    ``function`` and ``held`` (seconds, when the watchdog raised) say which stall it was.
+    """
+
+    def __init__(
+        self,
+        command: str | None = None,
+        what: str = "",
+        where: str = "",
+        function: str = "",
+        held: float = 0.0,
+    ) -> None:
+        if command is None:
+            # CPython raises an asynchronous exception by calling its class with no arguments,
+            # in the thread it lands in: the watchdog left the details there for it to take.
+            from ._watchdog import claim_raised
+
+            command, what, where, function, held = claim_raised()
+        self.command = command
+        self.what = what
+        self.where = where
+        self.function = function
+        self.held = held
+        super().__init__(
+            f"{command!r} ({what}) held the event loop for {held * 1e3:.0f} ms at {where} "
+            f"in {function}(); the stall watchdog raised this there (stall_action='fail')"
         )

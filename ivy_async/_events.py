@@ -52,6 +52,7 @@ __all__ = [
     "Rejected",
     "Resumed",
     "Scheduled",
+    "Stalled",
     "Started",
     "Subscriber",
     "Suspended",
@@ -236,6 +237,39 @@ class TickOverrun(Event):
         )
 
 
+@dataclass(frozen=True)
+class Stalled(Event):
+    """A slice or hook held the event loop longer than the scheduler's stall threshold.
+
+    The stall watchdog logs it (WARNING) the moment the threshold is passed, while the code is
+    still running; this event follows once the loop runs again (stream consumers and callbacks
+    live on the loop, so they cannot see it sooner). ``what`` is the part that stalled:
+    ``body``, ``start``, ``step`` or a hook (``end(INTERRUPTED)``, ``resume``...), or, with no
+    run, ``bindings`` or ``wait_until predicates``. ``where`` (``file:line``) and ``function``
+    name the user code it was executing, ``held`` how long it had held the loop by then
+    (seconds), ``threshold`` the threshold; ``failed`` is true when a
+    :class:`~ivy_async.StallError` was raised inside it (``stall_action="fail"``).
+
+    >>> sched.events.subscribe(print, Stalled)                          # doctest: +SKIP
+    spin up (body) stalled: held the event loop for 41 ms at shooter.py:41 in spin_up()
+    """
+
+    what: str = ""
+    where: str = ""
+    function: str = ""
+    held: float = 0.0
+    threshold: float = 0.0
+    failed: bool = False
+
+    def __str__(self) -> str:
+        who = f"{self.name} ({self.what})" if self.run is not None else self.what
+        tail = "; failed in place" if self.failed else ""
+        return (
+            f"{who} stalled: held the event loop for {self.held * 1e3:.0f} ms at {self.where} "
+            f"in {self.function}(){tail}"
+        )
+
+
 def _shared(run: Run | None, by: Run) -> str:
     shared = (frozenset() if run is None else run.requires) & by.requires
     return ", ".join(sorted(requirement_label(r) for r in shared)) or "?"
@@ -253,6 +287,8 @@ def _log_level(event: Event) -> int:
         return 0 if state is RunState.FAILED else logging.DEBUG
     if kind is Failed or kind is HookFailed or kind is TickOverrun or kind is Tick:
         return 0  # the scheduler logs failures and overruns itself; ticks are too many
+    if kind is Stalled:
+        return 0  # the watchdog logged it already, while it happened
     return logging.DEBUG
 
 

@@ -35,7 +35,7 @@ from collections import deque
 from collections.abc import Awaitable, Callable, Hashable
 from time import perf_counter
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import anyio
 import anyio.abc
@@ -73,6 +73,7 @@ from ._park import TickGate, Timers
 from ._run import Run
 from ._snapshot import Snapshot, take_snapshot
 from ._validate import check_command, check_seconds, user_location
+from ._watchdog import UNWATCHED, Watchdog, check_stall_options
 
 __all__ = ["Scheduler", "current_scheduler"]
 
@@ -114,6 +115,16 @@ class Scheduler:
     a robot loop you already have. With ``clock=VirtualClock()`` the periodic loop advances virtual
     time and never sleeps. ``hook_timeout`` bounds every async hook; ``propagate_failures=True``
     re-raises the first command failure from the next ``tick()``/``settle()`` (for tests).
+
+    A stall watchdog names any slice or hook that holds the event loop longer than
+    ``stall_threshold`` seconds (``"auto"``: two periods, or 0.1 s when ticked by hand; ``None``
+    turns it off), while it does: a WARNING on the ``ivy_async`` logger and a ``Stalled`` event.
+    ``stall_action="fail"`` also raises :class:`StallError` inside the stalled command's code, so
+    it fails (``end(ERROR)``) and the others carry on:
+
+    >>> async with Scheduler(period=0.02, stall_action="fail") as sched:   # doctest: +SKIP
+    ...     run = sched.schedule(spin_forever)        # `while True:` with no await
+    ...     await run.wait()                          # FAILED after 40 ms; the robot lives on
     """
 
     def __init__(
@@ -123,6 +134,8 @@ class Scheduler:
         clock: Clock | None = None,
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
+        stall_threshold: float | Literal["auto"] | None = "auto",
+        stall_action: Literal["report", "fail"] = "report",
     ) -> None:
         if period is not None:
             if isinstance(period, bool) or not isinstance(period, (int, float)):
@@ -175,6 +188,13 @@ class Scheduler:
         self._slowest: list[tuple[float, str]] = []
         self._cancelled_exc: type[BaseException] = BaseException
         self._pre_tick: list[Callable[[], None]] = []
+        # The stall watchdog (None when off): its slice record is written where slices begin and
+        # end (the driver, _go, _step_programs, hooks, the tick's own user code).
+        stall, fail = check_stall_options(stall_threshold, stall_action, period, "Scheduler")
+        self._watch = None if stall is None else Watchdog(self, stall, fail)
+        self._record = UNWATCHED if self._watch is None else self._watch  # for the rarer sites
+        if stall is not None:
+            self._slow_threshold = min(self._slow_threshold, stall)  # a stall is a slow slice
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -188,6 +208,8 @@ class Scheduler:
         self._open = True
         self._token = _current.set(self)
         self._tg.start_soon(self._reactor, name="ivy_async reactor")
+        if self._watch is not None:
+            self._watch.start()
         if self._period is not None:
             self._loop_scope = anyio.CancelScope()
             self._tg.start_soon(self._periodic, name="ivy_async periodic loop")
@@ -205,6 +227,9 @@ class Scheduler:
                 await self._shutdown()
         finally:
             self._open = False
+            if self._watch is not None:
+                self._watch.stop()
+                self._watch.flush()
             self.events.close()  # every run has ended: event streams end too
             self._tg.cancel_scope.cancel()
             await self._tg.__aexit__(None, None, None)
@@ -254,6 +279,11 @@ class Scheduler:
     def period(self) -> float | None:
         """The periodic loop's period in seconds, or None for manual ticking."""
         return self._period
+
+    @property
+    def stall_threshold(self) -> float | None:
+        """Seconds a slice or hook may hold the event loop before it is reported; None: off."""
+        return None if self._watch is None else self._watch.threshold
 
     def schedule(self, cmd: Command) -> Run:
         """Ask for ``cmd`` to run; the arbiter decides at once and the returned run says what.
@@ -392,20 +422,29 @@ class Scheduler:
         tick_time = self._clock.now()
         started = perf_counter()
         self._slowest.clear()
+        record = self._record
         try:
-            for hook in self._pre_tick:  # steps 1-2: bindings, defaults
-                hook()
+            held = record.enter("bindings", None)
+            try:
+                for hook in self._pre_tick:  # steps 1-2: bindings, defaults
+                    hook()
+            finally:
+                record.leave(held)
             self._serve_freed()
             yielded = await self._quiet()  # start segments of runs started so far
             self._in_step = True
             try:
                 now = self._clock.now()
                 due: list[Run] = []
-                self._busy += (
-                    self._gate.release()
-                    + self._timers.release_due(now, due)
-                    + self._timers.poll_predicates()
-                )
+                held = record.enter("wait_until predicates", None)
+                try:
+                    self._busy += (
+                        self._gate.release()
+                        + self._timers.release_due(now, due)
+                        + self._timers.poll_predicates()
+                    )
+                finally:
+                    record.leave(held)
                 self._step_programs(due)
                 yielded = await self._quiet() or yielded
             finally:
@@ -467,6 +506,8 @@ class Scheduler:
             )
 
     def _note_slow_slice(self, run: Run, elapsed: float) -> None:
+        if self._watch is not None and self._watch._pending:
+            self._watch.flush()  # the stall watchdog reported this slice while it ran
         slowest = self._slowest
         slowest.append((elapsed, run.command.name))
         if len(slowest) > 3:
@@ -478,17 +519,24 @@ class Scheduler:
         active = self._step_active
         batch = list(active)
         batch.extend(due)
+        watch = self._watch
         for run in batch:
             if run.state is not RunState.RUNNING or run._paused:
                 continue
             program = run._activation.program  # type: ignore[union-attr]
             started = perf_counter()
+            if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
+                watch.since = started
+                watch.what = "step"
+                watch.who = run
             try:
                 result = program.step()  # type: ignore[union-attr]
             except Exception as exc:
                 self._fail(run, exc)
                 continue
             finally:
+                if watch is not None:
+                    watch.who = watch.what = None
                 elapsed = perf_counter() - started
                 if elapsed > self._slow_threshold:
                     self._note_slow_slice(run, elapsed)
@@ -732,11 +780,14 @@ class Scheduler:
         run._paused = False  # suspended before it began: nothing to hold, it simply begins now
         if run._task_spawned:
             return  # its task has not run yet: it begins when it does, now that it may
+        held = self._record.enter(run, "start")  # a lazy command's factory runs here
         try:
             activation = run.command._activate(run)
         except Exception as exc:
             self._fail(run, exc)
             return
+        finally:
+            self._record.leave(held)
         run._activation = activation
         if self.events:
             self.events.emit(Started(self.time, run))
@@ -753,12 +804,14 @@ class Scheduler:
         assert program is not None
         run._begun = True
         started = perf_counter()
+        held = self._record.enter(run, "start")
         try:
             result = program.start()
         except Exception as exc:
             self._fail(run, exc)
             return
         finally:
+            self._record.leave(held)
             elapsed = perf_counter() - started
             if elapsed > self._slow_threshold:
                 self._note_slow_slice(run, elapsed)
@@ -908,11 +961,14 @@ class Scheduler:
         for label, fn, args in calls:
             if label in _PASSING and not run.state.live:
                 continue
+            held = self._record.enter(run, label)
             try:
                 result = fn(*args)
             except Exception as exc:
                 self._report(run, f"raised in {label}", exc)
                 continue
+            finally:
+                self._record.leave(held)
             if inspect.isawaitable(result):
                 pending.append((label, result))
         return pending
@@ -994,7 +1050,7 @@ class Scheduler:
         try:
             with anyio.move_on_after(self._hook_timeout) as scope:
                 try:
-                    await awaitable
+                    await self._record.watched(run, label, awaitable)
                 except Exception as exc:
                     self._report(run, f"raised in {label}", exc)
         finally:

@@ -19,6 +19,7 @@ from ._events import Queued as Queued
 from ._events import Rejected as Rejected
 from ._events import Resumed as Resumed
 from ._events import Scheduled as Scheduled
+from ._events import Stalled as Stalled
 from ._events import Started as Started
 from ._events import Subscriber as Subscriber
 from ._events import Suspended as Suspended
@@ -46,6 +47,7 @@ __all__ = (
     "RunSnapshot",
     "Scheduled",
     "Snapshot",
+    "Stalled",
     "Started",
     "Subscriber",
     "Suspended",

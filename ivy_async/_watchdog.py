@@ -1,0 +1,462 @@
+"""The stall watchdog: names the code that holds the event loop, while it holds it.
+
+What it is for
+--------------
+A command body that never reaches an await (a ``while True:`` with no ``await``, a
+``time.sleep``, a blocking read) freezes every other command with it. The periodic loop's overrun
+report only speaks once the tick is over, so it is silent about the stall that never ends, and
+there is no tick to overrun with manual ticking, between ticks, or on the sync bridge. Nothing
+that runs on the event loop can notice: the loop is the thing being held. So the watchdog is a
+daemon thread, one per scheduler, started when the scheduler opens and stopped when it closes.
+
+How it works
+------------
+The loop thread keeps a tiny record on this object of what it is executing: ``who`` (the run, a
+label for run-less tick work, or None between slices), ``what`` (None for a body slice, else the
+part: ``start``, ``step``, a hook's label) and ``since`` (``perf_counter`` when the loop was taken).
+The driver and the tick's step loop write it inline, a few attribute stores per slice; the rarer
+sites (a step program's start, hooks, bindings, predicates) go through :meth:`Watchdog.enter` and
+:meth:`Watchdog.leave`, which nest: code run inside a slice (a child's end hook awaited in its
+parent's body) names itself for as long as it runs and then gives the record back, keeping the
+``since`` of the outermost slice, since that is when the loop was taken.
+
+The thread wakes every quarter threshold and reads the record. When one hold has lasted longer
+than the threshold, it takes the loop thread's current frame (``sys._current_frames()``), walks
+out to the innermost frame of user code, reads the record again (unchanged, or the frame may
+belong to a later slice), and reports: a WARNING on the ``ivy_async`` logger at once, and a
+:class:`~ivy_async.events.Stalled` event that the loop thread emits as soon as it runs again (the
+event bus and its consumers live on the loop thread). One report per hold, however long it lasts.
+
+Failing a stall in place
+------------------------
+With ``stall_action="fail"`` the watchdog then raises :class:`~ivy_async.StallError` inside the
+loop thread, in the stalled code, with CPython's ``PyThreadState_SetAsyncExc``; the code fails the
+way any raising command fails, and everyone else carries on. The exception must land in user code,
+never in ivy_async's own bookkeeping (a raise between two lines of the scheduler would break its
+invariants), so the watchdog raises only when the record still names the same hold and the
+innermost frame outside the standard library is user code, holding a lock that closing the
+scheduler also takes; right after raising it looks again and withdraws the exception (the same
+call with NULL) if the loop thread has moved on meanwhile. The loop thread cannot run between the
+look and the raise unless the interpreter hands it the GIL in between, which it does only after
+its switch interval (5 ms) and the watchdog's checks take microseconds; the second look closes
+that window as far as it can be closed from Python.
+
+CPython delivers the exception at the next bytecode the loop thread executes. A ``time.sleep`` or
+a blocking read releases the GIL, so it is reported while it lasts, and the exception arrives
+when the call returns. A C call that holds the GIL (``sum(range(10**9))``, a catastrophic regular
+expression, a big ``sorted``) stops this thread too: the report comes when the call returns, if
+the slice is still running then. A caught exception (``except Exception:`` around the stalled
+loop) is raised again after every further threshold the hold lasts.
+
+Invariants
+----------
+- Only the loop thread writes ``who``, ``what`` and ``since``; only this thread raises.
+- Between slices (at every await of the scheduler's tasks) ``who`` is None.
+- At most one report per hold (a hold is identified by its ``since``).
+- No exception is raised once :meth:`Watchdog.stop` has returned.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import logging
+import os
+import site
+import sys
+import sysconfig
+import threading
+import types
+from collections import deque
+from collections.abc import Awaitable, Generator
+from dataclasses import dataclass
+from importlib.util import find_spec
+from time import perf_counter
+from typing import TYPE_CHECKING, Any, Literal
+
+from ._errors import IvyTypeError, IvyValueError, StallError
+from ._events import Stalled
+
+if TYPE_CHECKING:
+    from ._run import Run
+    from ._scheduler import Scheduler
+
+__all__ = [
+    "DEFAULT_MANUAL_THRESHOLD",
+    "UNWATCHED",
+    "Unwatched",
+    "Watchdog",
+    "check_stall_options",
+    "claim_raised",
+]
+
+logger = logging.getLogger("ivy_async")
+
+DEFAULT_MANUAL_THRESHOLD = 0.1
+"""The stall threshold of a manually ticked scheduler (and the sync bridge), in seconds."""
+
+_MIN_INTERVAL = 0.001  # the thread never wakes more often than this, whatever the threshold
+
+StallAction = Literal["report", "fail"]
+
+
+def check_stall_options(
+    threshold: object, action: object, period: float | None, where: str
+) -> tuple[float | None, bool]:
+    """Validate ``stall_threshold`` and ``stall_action``: (threshold in seconds or None, fail)."""
+    if isinstance(action, str):
+        if action not in ("report", "fail"):
+            raise IvyValueError(f'{where}: stall_action must be "report" or "fail", got {action!r}')
+    else:
+        raise IvyTypeError(f'{where}: stall_action must be "report" or "fail", got {action!r}')
+    fail = action == "fail"
+    if threshold is None:
+        if fail:
+            raise IvyValueError(
+                f'{where}: stall_action="fail" needs the stall watchdog, and '
+                "stall_threshold=None turns it off"
+            )
+        return None, False
+    if threshold == "auto":
+        seconds = DEFAULT_MANUAL_THRESHOLD if period is None else 2 * period
+    elif isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+        raise IvyTypeError(
+            f'{where}: stall_threshold must be a number of seconds, "auto" or None (off), '
+            f"got {threshold!r}"
+        )
+    elif not (0 < threshold < float("inf")):
+        raise IvyValueError(
+            f"{where}: stall_threshold must be positive and finite, got {threshold!r}"
+        )
+    else:
+        seconds = float(threshold)
+    if fail and sys.implementation.name != "cpython":
+        raise IvyValueError(
+            f'{where}: stall_action="fail" raises into the stalled code with CPython\'s '
+            f"PyThreadState_SetAsyncExc, which {sys.implementation.name} does not have"
+        )
+    return seconds, fail
+
+
+# -- whose code a frame is -----------------------------------------------------------------------
+
+_USER, _INSTALLED, _STDLIB, _OURS, _LOOP = range(5)
+
+
+def _dir_of(module: str) -> str | None:
+    spec = find_spec(module)
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return os.path.join(os.path.abspath(next(iter(spec.submodule_search_locations))), "")
+
+
+_PACKAGE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "")
+_EXAMPLES_DIR = os.path.join(_PACKAGE_DIR, "examples", "")  # the bundled demo is user code
+_LOOP_DIRS = tuple(
+    d
+    for d in (_dir_of(m) for m in ("anyio", "trio", "sniffio", "outcome", "asyncio"))
+    if d is not None
+)
+_INSTALLED_DIRS = tuple(
+    {
+        os.path.join(os.path.abspath(d), "")
+        for d in (
+            *site.getsitepackages(),
+            site.getusersitepackages(),
+            sysconfig.get_paths()["purelib"],
+            sysconfig.get_paths()["platlib"],
+        )
+    }
+)
+_STDLIB_DIRS = tuple(
+    {
+        os.path.join(os.path.abspath(sysconfig.get_paths()[key]), "")
+        for key in ("stdlib", "platstdlib")
+    }
+)
+
+
+@functools.lru_cache(maxsize=1024)
+def _kind(filename: str) -> int:
+    if filename.startswith(_PACKAGE_DIR) and not filename.startswith(_EXAMPLES_DIR):
+        return _OURS
+    if filename.startswith(_LOOP_DIRS):
+        return _LOOP
+    if filename.startswith(_INSTALLED_DIRS):
+        return _INSTALLED
+    if filename.startswith(_STDLIB_DIRS) or filename.startswith("<frozen "):
+        return _STDLIB
+    return _USER
+
+
+@dataclass(frozen=True)
+class Site:
+    """Where the loop thread is: the user code to name, and whether a raise may land there."""
+
+    where: str
+    function: str
+    raisable: bool
+
+
+def site_of(frame: types.FrameType | None) -> Site:
+    """Name the innermost user code of the loop thread's stack, from its innermost ``frame``.
+
+    User code is anything outside the standard library, installed packages, ivy_async and the
+    event loop's libraries; failing that, an installed package's code. The walk stops at the event
+    loop's frames below ivy_async's (beyond them is the code that runs the loop). A raise may
+    land only if the innermost frame outside the standard library is user or installed code.
+    """
+    raisable: bool | None = None
+    user: types.FrameType | None = None
+    installed: types.FrameType | None = None
+    seen_ours = False
+    while frame is not None:
+        kind = _kind(frame.f_code.co_filename)
+        if kind == _LOOP and seen_ours:
+            break
+        if raisable is None and kind != _STDLIB:
+            raisable = kind in (_USER, _INSTALLED)
+        if kind == _USER:
+            user = frame
+            break
+        if kind == _INSTALLED and installed is None:
+            installed = frame
+        seen_ours = seen_ours or kind == _OURS
+        frame = frame.f_back
+    named = user if user is not None else installed
+    if named is None:
+        return Site("<no user code>", "?", False)
+    return Site(
+        f"{named.f_code.co_filename}:{named.f_lineno}", named.f_code.co_name, bool(raisable)
+    )
+
+
+# -- the hand-off to StallError ------------------------------------------------------------------
+
+# CPython raises an asynchronous exception by calling its class with no arguments, in the thread
+# it lands in: the details wait here, by thread, for StallError's constructor.
+_raised: dict[int, tuple[str, str, str, str, float]] = {}
+
+
+def claim_raised() -> tuple[str, str, str, str, float]:
+    """The details of the StallError the watchdog is raising in this thread (for its message)."""
+    return _raised.pop(threading.get_ident(), ("a command", "?", "?", "?", 0.0))
+
+
+def _set_async_exc(thread: int, exc: type[BaseException] | None) -> int:
+    obj = ctypes.py_object() if exc is None else ctypes.py_object(exc)
+    return int(ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread), obj))
+
+
+class _Report:
+    """One stall, as the watchdog saw it; the loop thread turns it into a Stalled event."""
+
+    __slots__ = ("failed", "held", "run", "since", "site", "what")
+
+    def __init__(self, who: Run | str, what: str | None, since: float, site: Site, held: float):
+        self.run = None if isinstance(who, str) else who
+        # A body slice has no ``what``; run-less tick work is named by its label.
+        self.what = who if isinstance(who, str) else (what or "body")
+        self.since = since
+        self.site = site
+        self.held = held
+        self.failed = False
+
+
+class Watchdog:
+    """One scheduler's stall watchdog: the loop thread's slice record and the thread that reads it.
+
+    Made by the scheduler when ``stall_threshold`` is not None; see the module docstring.
+    """
+
+    __slots__ = (
+        "_lock",
+        "_loop_thread",
+        "_pending",
+        "_sched",
+        "_stopped",
+        "_thread",
+        "_wake",
+        "fail",
+        "since",
+        "threshold",
+        "what",
+        "who",
+    )
+
+    def __init__(self, sched: Scheduler, threshold: float, fail: bool) -> None:
+        # The record (loop thread only).
+        self.who: Run | str | None = None
+        self.what: str | None = None
+        self.since = 0.0
+        self.threshold = threshold
+        self.fail = fail
+        self._sched = sched
+        self._pending: deque[_Report] = deque()
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopped = False
+        self._loop_thread = 0
+        self._thread: threading.Thread | None = None
+
+    # -- the loop thread's side ------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Watch the calling thread (the event loop's) from now on."""
+        self._loop_thread = threading.get_ident()
+        self._thread = threading.Thread(
+            target=self._watch, name="ivy_async stall watchdog", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop watching; no StallError is raised after this returns."""
+        with self._lock:
+            self._stopped = True
+        self._wake.set()
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=1.0)
+        self._thread = None
+
+    def enter(self, who: Run | str, what: str | None) -> tuple[Run | str | None, str | None]:
+        """The loop thread starts executing ``who``'s ``what``; returns what to give back."""
+        prev = (self.who, self.what)
+        if prev[0] is None:
+            self.since = perf_counter()  # written before ``who``: the thread reads ``who`` first
+        self.what = what
+        self.who = who
+        return prev
+
+    def leave(self, prev: tuple[Run | str | None, str | None]) -> None:
+        """The code entered last is done; ``prev`` (from :meth:`enter`) is executing again."""
+        self.what = prev[1]
+        self.who = prev[0]
+        if prev[0] is None and self._pending:
+            self.flush()
+
+    @types.coroutine
+    def watched(self, run: Run, what: str, awaitable: Awaitable[Any]) -> Generator[Any, Any, Any]:
+        """Await ``awaitable`` (an async hook) with each of its steps on the record."""
+        steps = awaitable.__await__()
+        send: Any = None
+        error: BaseException | None = None
+        while True:
+            prev = self.enter(run, what)
+            try:
+                if error is None:
+                    yielded = steps.send(send)
+                elif hasattr(steps, "throw"):
+                    yielded = steps.throw(error)
+                else:  # a bare iterator cannot take it: the awaitable simply fails with it
+                    raise error
+            except StopIteration as stop:
+                return stop.value
+            finally:
+                self.leave(prev)
+            try:
+                send, error = (yield yielded), None
+            except BaseException as exc:  # forwarded to the hook, as the event loop meant it
+                send, error = None, exc
+
+    def flush(self) -> None:
+        """Emit a Stalled event for every stall reported so far (loop thread, between slices)."""
+        sched = self._sched
+        while self._pending:
+            report = self._pending.popleft()
+            if sched.events:
+                sched.events.emit(
+                    Stalled(
+                        sched.time,
+                        report.run,
+                        what=report.what,
+                        where=report.site.where,
+                        function=report.site.function,
+                        held=report.held,
+                        threshold=self.threshold,
+                        failed=report.failed,
+                    )
+                )
+
+    # -- the watchdog thread ---------------------------------------------------------------------
+
+    def _watch(self) -> None:
+        interval = max(self.threshold / 4, _MIN_INTERVAL)
+        report: _Report | None = None  # the last hold reported
+        retry_at = 0.0  # when to raise into that hold (again), with stall_action="fail"
+        try:
+            while not self._wake.wait(interval):
+                who, what, since = self.who, self.what, self.since
+                if who is None:
+                    continue
+                now = perf_counter()
+                if now - since < self.threshold:
+                    continue
+                known = report is not None and report.since == since
+                if known and not (self.fail and now >= retry_at):
+                    continue  # reported once; with "fail", raised and not yet due again
+                site = site_of(sys._current_frames().get(self._loop_thread))
+                if self.who is not who or self.what is not what or self.since != since:
+                    continue  # the frame may be a later slice's: look again next time
+                if report is None or not known:
+                    report = _Report(who, what, since, site, now - since)
+                    self._log(report)
+                    self._pending.append(report)
+                if self.fail and site.raisable and self._raise(report, site, now - since):
+                    report.failed = True
+                    retry_at = perf_counter() + self.threshold
+        except Exception:  # pragma: no cover - a bug in the watchdog must not go unnoticed
+            logger.exception("the ivy_async stall watchdog failed; stalls are no longer reported")
+
+    def _log(self, report: _Report) -> None:
+        if report.run is not None:
+            subject = f"command {report.run.command.name!r} ({report.what})"
+        else:
+            subject = f"the tick's {report.what}"
+        logger.warning(
+            "stall: %s has held the event loop for %.0f ms (threshold %.0f ms), at %s in %s()%s",
+            subject,
+            report.held * 1e3,
+            self.threshold * 1e3,
+            report.site.where,
+            report.site.function,
+            "; failing it in place" if self.fail else "",
+        )
+
+    def _raise(self, report: _Report, site: Site, held: float) -> bool:
+        """Raise StallError in the loop thread if it is still in this hold's user code."""
+        run = report.run
+        if run is None:
+            return False  # tick work of no run: there is no command to fail
+        thread = self._loop_thread
+        with self._lock:
+            if self._stopped or self.who is not run or self.since != report.since:
+                return False
+            _raised[thread] = (run.command.name, report.what, site.where, site.function, held)
+            _set_async_exc(thread, StallError)
+            # Look again: had the loop thread moved on before the raise, take it back.
+            now = site_of(sys._current_frames().get(thread))
+            if self.who is not run or self.since != report.since or not now.raisable:
+                _set_async_exc(thread, None)
+                # Already claimed: it was delivered (and the stalled code failed at once).
+                return _raised.pop(thread, None) is None
+        return True
+
+
+class Unwatched:
+    """The record of a scheduler without a watchdog: the rarer sites call it and nothing happens
+    (the driver and the step loop test for None instead, which is cheaper still)."""
+
+    __slots__ = ()
+
+    def enter(self, who: Run | str, what: str | None) -> tuple[Run | str | None, str | None]:
+        return (None, None)
+
+    def leave(self, prev: tuple[Run | str | None, str | None]) -> None:
+        pass
+
+    def watched(self, run: Run, what: str, awaitable: Awaitable[Any]) -> Awaitable[Any]:
+        return awaitable
+
+
+UNWATCHED = Unwatched()

@@ -81,7 +81,8 @@ class StallError(IvyError, TimeoutError):
     StallError("'spin up' (body) held the event loop for 104 ms at shooter.py:41 in spin_up() ...")
 
     ``command``, ``what`` (body, start, step or the hook), ``where`` (``file:line``),
-    ``function`` and ``held`` (seconds, when the watchdog raised) say which stall it was.
+    ``function``, ``via`` (the body or hook that called it, if another function) and ``held``
+    (seconds, when the watchdog raised) say which stall it was.
     """
 
     def __init__(
@@ -90,6 +91,7 @@ class StallError(IvyError, TimeoutError):
         what: str = "",
         where: str = "",
         function: str = "",
+        via: str = "",
         held: float = 0.0,
     ) -> None:
         if command is None:
@@ -97,13 +99,15 @@ class StallError(IvyError, TimeoutError):
             # in the thread it lands in: the watchdog left the details there for it to take.
             from ._watchdog import claim_raised
 
-            command, what, where, function, held = claim_raised()
+            command, what, where, function, via, held = claim_raised()
         self.command = command
         self.what = what
         self.where = where
         self.function = function
+        self.via = via
         self.held = held
+        called = f" (from {via})" if via else ""
         super().__init__(
             f"{command!r} ({what}) held the event loop for {held * 1e3:.0f} ms at {where} "
-            f"in {function}(); the stall watchdog raised this there (stall_action='fail')"
+            f"in {function}(){called}; the stall watchdog raised this there (stall_action='fail')"
         )

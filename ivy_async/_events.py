@@ -246,7 +246,8 @@ class Stalled(Event):
     live on the loop, so they cannot see it sooner). ``what`` is the part that stalled:
     ``body``, ``start``, ``step`` or a hook (``end(INTERRUPTED)``, ``resume``...), or, with no
     run, ``bindings`` or ``wait_until predicates``. ``where`` (``file:line``) and ``function``
-    name the user code it was executing, ``held`` how long it had held the loop by then
+    name the user code it was executing (``via``: the body or hook that called it, when that is
+    another function, else ""), ``held`` how long it had held the loop by then
     (seconds), ``threshold`` the threshold; ``failed`` is true when a
     :class:`~ivy_async.StallError` was raised inside it (``stall_action="fail"``).
 
@@ -257,16 +258,18 @@ class Stalled(Event):
     what: str = ""
     where: str = ""
     function: str = ""
+    via: str = ""
     held: float = 0.0
     threshold: float = 0.0
     failed: bool = False
 
     def __str__(self) -> str:
         who = f"{self.name} ({self.what})" if self.run is not None else self.what
+        via = f" (from {self.via})" if self.via else ""
         tail = "; failed in place" if self.failed else ""
         return (
             f"{who} stalled: held the event loop for {self.held * 1e3:.0f} ms at {self.where} "
-            f"in {self.function}(){tail}"
+            f"in {self.function}(){via}{tail}"
         )
 
 

@@ -191,11 +191,21 @@ def _kind(filename: str) -> int:
 
 @dataclass(frozen=True)
 class Site:
-    """Where the loop thread is: the user code to name, and whether a raise may land there."""
+    """Where the loop thread is: the user code to name, and whether a raise may land there.
+
+    ``where`` (``file:line``) and ``function`` are the innermost user code; ``via`` is the user
+    function ivy_async called to get there (the body or hook), when that is another one
+    (``"aim() at robot.py:40"``), else "".
+    """
 
     where: str
     function: str
+    via: str
     raisable: bool
+
+
+def _line(frame: types.FrameType) -> str:
+    return f"{frame.f_code.co_filename}:{frame.f_lineno}"
 
 
 def site_of(frame: types.FrameType | None) -> Site:
@@ -207,7 +217,8 @@ def site_of(frame: types.FrameType | None) -> Site:
     land only if the innermost frame outside the standard library is user or installed code.
     """
     raisable: bool | None = None
-    user: types.FrameType | None = None
+    named: types.FrameType | None = None  # the innermost user frame
+    entry: types.FrameType | None = None  # the outermost user frame above ivy_async's
     installed: types.FrameType | None = None
     seen_ours = False
     while frame is not None:
@@ -216,31 +227,34 @@ def site_of(frame: types.FrameType | None) -> Site:
             break
         if raisable is None and kind != _STDLIB:
             raisable = kind in (_USER, _INSTALLED)
-        if kind == _USER:
-            user = frame
-            break
-        if kind == _INSTALLED and installed is None:
+        if kind == _OURS:
+            if named is not None:
+                break  # ivy_async called the user code named: the body or hook
+            seen_ours = True
+        elif kind == _USER:
+            named = named or frame
+            entry = frame
+        elif kind == _INSTALLED and named is None and installed is None:
             installed = frame
-        seen_ours = seen_ours or kind == _OURS
         frame = frame.f_back
-    named = user if user is not None else installed
     if named is None:
-        return Site("<no user code>", "?", False)
-    return Site(
-        f"{named.f_code.co_filename}:{named.f_lineno}", named.f_code.co_name, bool(raisable)
-    )
+        named = entry = installed
+    if named is None:
+        return Site("<no user code>", "?", "", False)
+    via = "" if entry is None or entry is named else f"{entry.f_code.co_name}() at {_line(entry)}"
+    return Site(_line(named), named.f_code.co_name, via, bool(raisable))
 
 
 # -- the hand-off to StallError ------------------------------------------------------------------
 
 # CPython raises an asynchronous exception by calling its class with no arguments, in the thread
 # it lands in: the details wait here, by thread, for StallError's constructor.
-_raised: dict[int, tuple[str, str, str, str, float]] = {}
+_raised: dict[int, tuple[str, str, str, str, str, float]] = {}
 
 
-def claim_raised() -> tuple[str, str, str, str, float]:
+def claim_raised() -> tuple[str, str, str, str, str, float]:
     """The details of the StallError the watchdog is raising in this thread (for its message)."""
-    return _raised.pop(threading.get_ident(), ("a command", "?", "?", "?", 0.0))
+    return _raised.pop(threading.get_ident(), ("a command", "?", "?", "?", "", 0.0))
 
 
 def _set_async_exc(thread: int, exc: type[BaseException] | None) -> int:
@@ -372,6 +386,7 @@ class Watchdog:
                         what=report.what,
                         where=report.site.where,
                         function=report.site.function,
+                        via=report.site.via,
                         held=report.held,
                         threshold=self.threshold,
                         failed=report.failed,
@@ -413,13 +428,15 @@ class Watchdog:
             subject = f"command {report.run.command.name!r} ({report.what})"
         else:
             subject = f"the tick's {report.what}"
+        site = report.site
         logger.warning(
-            "stall: %s has held the event loop for %.0f ms (threshold %.0f ms), at %s in %s()%s",
+            "stall: %s has held the event loop for %.0f ms (threshold %.0f ms), at %s in %s()%s%s",
             subject,
             report.held * 1e3,
             self.threshold * 1e3,
-            report.site.where,
-            report.site.function,
+            site.where,
+            site.function,
+            f" (from {site.via})" if site.via else "",
             "; failing it in place" if self.fail else "",
         )
 
@@ -432,7 +449,14 @@ class Watchdog:
         with self._lock:
             if self._stopped or self.who is not run or self.since != report.since:
                 return False
-            _raised[thread] = (run.command.name, report.what, site.where, site.function, held)
+            _raised[thread] = (
+                run.command.name,
+                report.what,
+                site.where,
+                site.function,
+                site.via,
+                held,
+            )
             _set_async_exc(thread, StallError)
             # Look again: had the loop thread moved on before the raise, take it back.
             now = site_of(sys._current_frames().get(thread))

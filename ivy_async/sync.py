@@ -36,7 +36,7 @@ import logging
 import threading
 from collections.abc import Callable, Coroutine, Hashable
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 from ._errors import IvyError, SchedulerNotRunningError
 from ._scheduler import Scheduler, current_scheduler
@@ -66,6 +66,12 @@ class SyncScheduler:
     Use it from the thread that created it. Options are those of
     :class:`~ivy_async.Scheduler` (there is no ``period``: the caller's loop ticks it).
 
+    The stall watchdog watches this thread while a call runs: a body, hook or binding that holds
+    it longer than ``stall_threshold`` (0.1 s by default) is logged while it does, and with
+    ``stall_action="fail"`` fails in place. Between calls nothing runs, so nothing stalls::
+
+        sched = SyncScheduler(stall_threshold=0.05, stall_action="fail")
+
     While it is open, the Ivy-style shortcuts ``cmd.schedule()``, ``cmd.cancel()`` and
     ``cmd.is_scheduled()`` work on it from this thread's synchronous code.
     """
@@ -76,6 +82,8 @@ class SyncScheduler:
         clock: Clock | None = None,
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
+        stall_threshold: float | Literal["auto"] | None = "auto",
+        stall_action: Literal["report", "fail"] = "report",
     ) -> None:
         if _in_async_code():
             raise IvyError(
@@ -88,6 +96,8 @@ class SyncScheduler:
             clock=clock,
             hook_timeout=hook_timeout,
             propagate_failures=propagate_failures,
+            stall_threshold=stall_threshold,
+            stall_action=stall_action,
         )
         self._closed = False
         self._loop = asyncio.new_event_loop()

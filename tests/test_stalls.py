@@ -1,0 +1,621 @@
+"""The stall watchdog: code that holds the event loop is named while it holds it.
+
+A slice or hook that does not return to the event loop (a ``while True:`` without an await, a
+``time.sleep``, a busy wait) is reported once it has held the loop longer than the threshold,
+while it still holds it, however the scheduler is ticked; with ``stall_action="fail"`` the
+stalled command is failed in place and everyone else carries on.
+
+Blocking the loop in real time is the scenario here, so these tests do (a busy loop with a
+deadline, or ``time.sleep``), with a 50 ms threshold so that each stays well under a second.
+A body that must be seen *while* it stalls holds the loop until the watchdog's report arrives
+(or a deadline passes), then checks the report from inside the stall.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import anyio
+import pytest
+
+from ivy_async import (
+    Command,
+    Context,
+    EndCondition,
+    IvyTypeError,
+    IvyValueError,
+    RunState,
+    Scheduler,
+    StallError,
+)
+from ivy_async._watchdog import Site, site_of
+from ivy_async.events import Event, HookFailed, Stalled
+from ivy_async.sync import SyncScheduler
+from ivy_async.testing import VirtualClock
+
+pytestmark = pytest.mark.anyio
+
+THRESHOLD = 0.05  # seconds
+WATCHDOG = "ivy_async stall watchdog"
+
+
+class StallLog(logging.Handler):
+    """The watchdog's reports on the ``ivy_async`` logger (they come from its own thread)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.getMessage().startswith("stall:"):
+            self.records.append(record)
+
+    @property
+    def messages(self) -> list[str]:
+        return [record.getMessage() for record in self.records]
+
+
+@pytest.fixture
+def stalls() -> Iterator[StallLog]:
+    handler = StallLog()
+    logger = logging.getLogger("ivy_async")
+    logger.addHandler(handler)
+    try:
+        yield handler
+    finally:
+        logger.removeHandler(handler)
+
+
+def hold_until_reported(stalls: StallLog, at_most: float = 1.0) -> None:
+    """Hold the loop (no await) until the watchdog has reported, or for ``at_most`` seconds."""
+    deadline = time.perf_counter() + at_most
+    while not stalls.records and time.perf_counter() < deadline:
+        pass
+
+
+def hold_for(seconds: float) -> None:
+    """Hold the loop for ``seconds`` with a busy wait (no await, no sleep)."""
+    deadline = time.perf_counter() + seconds
+    while time.perf_counter() < deadline:
+        pass
+
+
+def line_of(fn: Callable[..., object], text: str) -> str:
+    """``file:line`` of the first line of ``fn``'s source that contains ``text``."""
+    import inspect
+
+    lines, first = inspect.getsourcelines(fn)
+    for offset, line in enumerate(lines):
+        if text in line:
+            return f"{inspect.getsourcefile(fn)}:{first + offset}"
+    raise AssertionError(f"{text!r} is not in {fn.__name__}")
+
+
+def held_in(fn: Callable[..., object]) -> str:
+    """How a report names a stall in :func:`hold_until_reported` called from ``fn``."""
+    inner = line_of(hold_until_reported, "while not stalls.records")
+    outer = line_of(fn, "hold_until_reported(")
+    return f"at {inner} in hold_until_reported() (from {fn.__name__}() at {outer})"
+
+
+def manual(*, fail: bool = False) -> Scheduler:
+    """A manually ticked scheduler with a 50 ms stall threshold (failing stalls, with ``fail``)."""
+    return Scheduler(
+        period=None,
+        clock=VirtualClock(),
+        stall_threshold=THRESHOLD,
+        stall_action="fail" if fail else "report",
+    )
+
+
+def watchdog_threads() -> int:
+    return sum(1 for t in threading.enumerate() if t.name == WATCHDOG and t.is_alive())
+
+
+async def forever(ctx: Context) -> None:
+    while True:
+        await ctx.tick()
+
+
+# -- reported while it stalls, however the scheduler is ticked -----------------------------------
+
+
+async def test_body_that_blocks_during_a_tick_is_named_while_it_blocks(stalls: StallLog) -> None:
+    seen_inside: list[str] = []
+
+    async def aim(ctx: Context) -> None:
+        await ctx.tick()
+        hold_until_reported(stalls)  # the line the report must name
+        seen_inside.extend(stalls.messages)
+
+    events: list[Event] = []
+    async with manual() as sched:
+        sched.events.subscribe(events.append, Stalled)
+        run = sched.schedule(Command(aim, name="aim"))
+        await sched.settle()
+        await sched.tick()
+    assert run.state is RunState.FINISHED
+    assert len(seen_inside) == 1  # reported before the body returned to the loop
+    assert "command 'aim' (body) has held the event loop for " in seen_inside[0]
+    assert held_in(aim) in seen_inside[0]
+    [event] = events
+    assert isinstance(event, Stalled)
+    assert (event.run, event.what, event.function) == (run, "body", "hold_until_reported")
+    assert event.where == line_of(hold_until_reported, "while not stalls.records")
+    assert event.via == f"aim() at {line_of(aim, 'hold_until_reported(')}"
+    assert THRESHOLD <= event.held < 1.0
+    assert event.threshold == THRESHOLD
+    assert not event.failed
+
+
+async def test_start_segment_run_between_ticks_is_named_while_it_blocks(stalls: StallLog) -> None:
+    seen_inside: list[str] = []
+
+    async def home(ctx: Context) -> None:
+        hold_until_reported(stalls)  # before the first await: the start segment, in settle()
+        seen_inside.extend(stalls.messages)
+        await ctx.tick()
+
+    async with manual() as sched:
+        sched.schedule(Command(home, name="home"))
+        await sched.settle()
+        assert len(seen_inside) == 1
+        assert "command 'home' (body)" in seen_inside[0]
+        assert held_in(home) in seen_inside[0]
+        sched.cancel_all()
+
+
+async def test_start_segment_between_ticks_of_the_periodic_loop_is_reported_at_two_periods(
+    stalls: StallLog,
+) -> None:
+    seen_inside: list[str] = []
+
+    async def home(ctx: Context) -> None:
+        hold_until_reported(stalls)
+        seen_inside.extend(stalls.messages)
+
+    async with Scheduler(period=0.02) as sched:
+        assert sched.stall_threshold == pytest.approx(0.04)
+        with anyio.fail_after(2):
+            await sched.schedule(Command(home, name="home")).wait()
+    assert len(seen_inside) == 1
+    assert "command 'home' (body)" in seen_inside[0]
+    assert "(threshold 40 ms)" in seen_inside[0]
+
+
+async def test_sync_end_hook_that_blocks_is_named_with_its_hook(stalls: StallLog) -> None:
+    seen_inside: list[str] = []
+
+    def park_arm(condition: EndCondition) -> None:
+        hold_until_reported(stalls)
+        seen_inside.extend(stalls.messages)
+
+    async with manual() as sched:
+        sched.schedule(Command(forever, name="arm", requires="arm", on_end=park_arm))
+        await sched.settle()
+        sched.cancel_all()
+        await sched.settle()
+    assert len(seen_inside) == 1
+    assert "command 'arm' (end(INTERRUPTED))" in seen_inside[0]
+    assert held_in(park_arm) in seen_inside[0]
+
+
+async def test_async_hook_that_blocks_is_named_with_its_hook(stalls: StallLog) -> None:
+    seen_inside: list[str] = []
+
+    async def park_arm(condition: EndCondition) -> None:
+        await anyio.lowlevel.checkpoint()
+        hold_until_reported(stalls)
+        seen_inside.extend(stalls.messages)
+
+    async with manual() as sched:
+        sched.schedule(Command(forever, name="arm", requires="arm", on_end=park_arm))
+        await sched.settle()
+        sched.cancel_all()
+        await sched.settle()
+    assert len(seen_inside) == 1
+    assert "command 'arm' (end(INTERRUPTED))" in seen_inside[0]
+    assert held_in(park_arm) in seen_inside[0]
+
+
+async def test_built_commands_execute_that_blocks_is_named_as_its_step(stalls: StallLog) -> None:
+    seen_inside: list[str] = []
+
+    def spin_up() -> None:
+        hold_until_reported(stalls)
+        seen_inside.extend(stalls.messages)
+
+    async with manual() as sched:
+        sched.schedule(Command.build().named("shooter").set_execute(spin_up))
+        await sched.settle()
+        await sched.tick()
+        assert len(seen_inside) == 1
+        assert "command 'shooter' (step)" in seen_inside[0]
+        assert held_in(spin_up) in seen_inside[0]
+        sched.cancel_all()
+
+
+async def test_binding_predicate_that_blocks_is_named_as_the_ticks_bindings(
+    stalls: StallLog,
+) -> None:
+    seen_inside: list[str] = []
+
+    def pressed() -> bool:
+        if not seen_inside:
+            hold_until_reported(stalls)
+            seen_inside.extend(stalls.messages)
+        return False
+
+    async with manual() as sched:
+        sched.bind(pressed).rise(Command(forever, name="never"))
+        await sched.tick()
+    assert len(seen_inside) == 1
+    assert "the tick's bindings has held the event loop" in seen_inside[0]
+    assert held_in(pressed) in seen_inside[0]
+
+
+def test_sync_scheduler_body_that_blocks_is_named_while_it_blocks(stalls: StallLog) -> None:
+    seen_inside: list[str] = []
+
+    async def drive(ctx: Context) -> None:
+        await ctx.tick()
+        hold_until_reported(stalls)
+        seen_inside.extend(stalls.messages)
+
+    with SyncScheduler(clock=VirtualClock(), stall_threshold=THRESHOLD) as sched:
+        assert sched.scheduler.stall_threshold == THRESHOLD
+        run = sched.schedule(Command(drive, name="drive"))
+        sched.tick()
+        assert run.state is RunState.FINISHED
+    assert len(seen_inside) == 1
+    assert "command 'drive' (body)" in seen_inside[0]
+    assert held_in(drive) in seen_inside[0]
+
+
+def test_sync_scheduler_fails_a_stalled_command_in_place() -> None:
+    async def spin(ctx: Context) -> None:
+        await ctx.tick()
+        while True:
+            pass
+
+    with SyncScheduler(clock=VirtualClock(), stall_threshold=THRESHOLD, stall_action="fail") as s:
+        stuck = s.schedule(Command(spin, name="spin", requires="arm"))
+        other = s.schedule(Command(forever, name="drive", requires="wheels"))
+        s.tick()
+        assert stuck.state is RunState.FAILED
+        assert isinstance(stuck.exception, StallError)
+        assert other.state is RunState.RUNNING
+        s.tick()
+        assert s.holder("arm") is None
+        assert s.holder("wheels") is other
+
+
+# -- failed in place ------------------------------------------------------------------------------
+
+
+async def test_while_true_without_an_await_is_named_and_failed_in_place(stalls: StallLog) -> None:
+    ends: list[EndCondition] = []
+    ticks = [0]
+
+    async def spin(ctx: Context) -> None:
+        await ctx.tick()
+        while True:
+            pass
+
+    async def count(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+            ticks[0] += 1
+
+    async with manual(fail=True) as sched:
+        stuck = sched.schedule(Command(spin, name="spin", requires="arm", on_end=ends.append))
+        other = sched.schedule(Command(count, name="count", requires="wheels"))
+        await sched.settle()
+        with anyio.fail_after(2):
+            await sched.tick()
+        assert stuck.state is RunState.FAILED
+        assert ends == [EndCondition.ERROR]
+        exc = stuck.exception
+        assert isinstance(exc, StallError)
+        where = line_of(spin, "while True:")
+        assert (exc.command, exc.what, exc.where, exc.function) == ("spin", "body", where, "spin")
+        assert exc.via == ""  # the body itself was spinning
+        assert exc.held >= THRESHOLD
+        assert str(exc).startswith("'spin' (body) held the event loop for ")
+        assert f"at {where} in spin()" in str(exc)
+        assert len(stalls.messages) == 1
+        assert "command 'spin' (body)" in stalls.messages[0]
+        assert stalls.messages[0].endswith("; failing it in place")
+        # Everyone else carries on, and the failed command's requirement is free.
+        assert other.state is RunState.RUNNING
+        before = ticks[0]
+        await sched.tick()
+        await sched.tick()
+        assert ticks[0] == before + 2
+        again = sched.schedule(Command(forever, name="arm again", requires="arm"))
+        assert again.state is RunState.RUNNING
+        sched.cancel_all()
+
+
+async def test_failed_stall_reports_the_failure_after_the_stall() -> None:
+    async def spin(ctx: Context) -> None:
+        while True:
+            pass
+
+    events: list[Event] = []
+    async with manual(fail=True) as sched:
+        sched.events.subscribe(events.append)
+        run = sched.schedule(Command(spin, name="spin"))
+        with anyio.fail_after(2):
+            await sched.settle()
+    kinds = [type(e).__name__ for e in events if e.run is run]
+    assert kinds == ["Scheduled", "Started", "Stalled", "Failed", "Ended"]
+    stalled = next(e for e in events if isinstance(e, Stalled))
+    assert stalled.failed
+    assert str(stalled).startswith("spin (body) stalled: held the event loop for ")
+    assert str(stalled).endswith("in spin(); failed in place")
+
+
+async def test_built_command_that_stalls_in_execute_is_failed_in_place() -> None:
+    ends: list[EndCondition] = []
+
+    def spin_up() -> None:
+        while True:
+            pass
+
+    cmd = Command.build().named("shooter").set_execute(spin_up).set_end(ends.append)
+    async with manual(fail=True) as sched:
+        run = sched.schedule(cmd)
+        await sched.settle()
+        with anyio.fail_after(2):
+            await sched.tick()
+            await sched.settle()
+    assert run.state is RunState.FAILED
+    assert isinstance(run.exception, StallError)
+    assert run.exception.what == "step"
+    assert ends == [EndCondition.ERROR]
+
+
+async def test_stalled_end_hook_is_cut_short_and_reported_and_the_handover_goes_on() -> None:
+    failures: list[Event] = []
+
+    def park_arm(condition: EndCondition) -> None:
+        while True:
+            pass
+
+    async with manual(fail=True) as sched:
+        sched.events.subscribe(failures.append, HookFailed)
+        old = sched.schedule(Command(forever, name="old", requires="arm", on_end=park_arm))
+        await sched.settle()
+        with anyio.fail_after(2):
+            new = sched.schedule(Command(forever, name="new", requires="arm", priority=1))
+            await sched.settle()
+        assert old.state is RunState.INTERRUPTED  # as decided: the hook's failure is reported
+        assert new.state is RunState.RUNNING
+        assert sched.holder("arm") is new
+        [failure] = failures
+        assert isinstance(failure, HookFailed)
+        assert failure.what == "raised in end(INTERRUPTED)"
+        assert isinstance(failure.exception, StallError)
+        sched.cancel_all()
+
+
+async def test_stall_error_is_raised_again_when_the_stalled_code_catches_it(
+    stalls: StallLog,
+) -> None:
+    caught: list[StallError] = []
+
+    async def stubborn(ctx: Context) -> None:
+        while True:
+            try:
+                while True:
+                    pass
+            except StallError as exc:
+                if caught:
+                    raise
+                caught.append(exc)
+
+    async with manual(fail=True) as sched:
+        run = sched.schedule(Command(stubborn, name="stubborn"))
+        with anyio.fail_after(2):
+            await sched.settle()
+    assert len(caught) == 1
+    assert run.state is RunState.FAILED
+    assert isinstance(run.exception, StallError)
+    assert run.exception is not caught[0]
+    assert len(stalls.records) == 1  # one stall, one report, however often it is raised
+
+
+async def test_time_sleep_is_reported_during_the_sleep_and_failed_when_it_returns(
+    stalls: StallLog,
+) -> None:
+    async def nap(ctx: Context) -> None:
+        await ctx.tick()
+        time.sleep(0.3)  # releases the GIL: the watchdog reports it meanwhile
+        await ctx.tick()
+
+    async with manual(fail=True) as sched:
+        run = sched.schedule(Command(nap, name="nap"))
+        await sched.settle()
+        started, started_wall = time.perf_counter(), time.time()
+        with anyio.fail_after(2):
+            await sched.tick()
+            await sched.settle()
+        took = time.perf_counter() - started
+    reported_after = stalls.records[0].created - started_wall
+    assert run.state is RunState.FAILED
+    assert isinstance(run.exception, StallError)
+    assert run.exception.where == line_of(nap, "time.sleep(0.3)")
+    assert took >= 0.3  # the sleep is not interrupted: the exception arrives when it returns
+    assert reported_after < 0.25  # but the report came during it
+
+
+# -- once per stall, and only stalls --------------------------------------------------------------
+
+
+async def test_a_long_stall_is_reported_exactly_once(stalls: StallLog) -> None:
+    async def crawl(ctx: Context) -> None:
+        await ctx.tick()
+        hold_for(6 * THRESHOLD)  # the watchdog looks about 24 times meanwhile
+
+    events: list[Event] = []
+    async with manual() as sched:
+        sched.events.subscribe(events.append, Stalled)
+        sched.schedule(Command(crawl, name="crawl"))
+        await sched.settle()
+        await sched.tick()
+    assert len(stalls.records) == 1
+    assert len(events) == 1
+
+
+async def test_two_stalls_are_two_reports(stalls: StallLog) -> None:
+    async def crawl(ctx: Context) -> None:
+        for _ in range(2):
+            await ctx.tick()
+            hold_for(3 * THRESHOLD)
+
+    async with manual() as sched:
+        sched.schedule(Command(crawl, name="crawl"))
+        await sched.settle()
+        await sched.tick()
+        await sched.tick()
+    assert len(stalls.records) == 2
+
+
+async def test_stalled_event_reaches_a_stream_once_the_loop_runs_again(stalls: StallLog) -> None:
+    async def crawl(ctx: Context) -> None:
+        hold_until_reported(stalls)
+
+    async with manual() as sched, sched.events.stream(Stalled) as stream:
+        run = sched.schedule(Command(crawl, name="crawl"))
+        await sched.settle()
+        event = stream.receive_nowait()
+    assert isinstance(event, Stalled)
+    assert event.run is run
+
+
+async def test_an_idle_loop_between_manual_ticks_is_no_stall(stalls: StallLog) -> None:
+    async with manual() as sched:
+        sched.schedule(Command(forever, name="idle"))
+        await sched.settle()
+        await anyio.sleep(3 * THRESHOLD)  # the scenario: nothing runs between two ticks
+        await sched.tick()
+        sched.cancel_all()
+    assert stalls.records == []
+
+
+async def test_short_slices_are_no_stall(stalls: StallLog) -> None:
+    async def quick(ctx: Context) -> None:
+        for _ in range(3):
+            hold_for(THRESHOLD / 5)
+            await ctx.tick()
+
+    async with manual() as sched:
+        run = sched.schedule(Command(quick, name="quick"))
+        await sched.settle()
+        for _ in range(3):
+            await sched.tick()
+        assert run.state is RunState.FINISHED
+    assert stalls.records == []
+
+
+# -- configuration --------------------------------------------------------------------------------
+
+
+async def test_stall_threshold_none_turns_the_watchdog_off(stalls: StallLog) -> None:
+    async def crawl(ctx: Context) -> None:
+        hold_for(3 * THRESHOLD)
+
+    before = watchdog_threads()
+    async with Scheduler(period=None, clock=VirtualClock(), stall_threshold=None) as sched:
+        assert sched.stall_threshold is None
+        assert watchdog_threads() == before
+        sched.schedule(Command(crawl, name="crawl"))
+        await sched.settle()
+    assert stalls.records == []
+
+
+async def test_watchdog_thread_runs_only_while_the_scheduler_is_open() -> None:
+    before = watchdog_threads()
+    sched = manual()
+    assert watchdog_threads() == before
+    async with sched:
+        assert watchdog_threads() == before + 1
+    assert watchdog_threads() == before
+
+
+def test_default_threshold_is_two_periods_or_a_tenth_of_a_second_when_ticked_by_hand() -> None:
+    assert Scheduler(period=0.02).stall_threshold == pytest.approx(0.04)
+    assert Scheduler(period=None).stall_threshold == pytest.approx(0.1)
+    assert Scheduler(period=0.005, stall_threshold=0.25).stall_threshold == 0.25
+    with SyncScheduler() as sched:
+        assert sched.scheduler.stall_threshold == pytest.approx(0.1)
+
+
+POSITIVE = "stall_threshold must be positive and finite, got "
+SECONDS = 'stall_threshold must be a number of seconds, "auto" or None (off), got '
+ACTION = 'stall_action must be "report" or "fail", got '
+BAD_OPTIONS = [
+    ({"stall_threshold": 0}, IvyValueError, POSITIVE + "0"),
+    ({"stall_threshold": -0.1}, IvyValueError, POSITIVE + "-0.1"),
+    ({"stall_threshold": math.nan}, IvyValueError, POSITIVE + "nan"),
+    ({"stall_threshold": math.inf}, IvyValueError, POSITIVE + "inf"),
+    ({"stall_threshold": True}, IvyTypeError, SECONDS + "True"),
+    ({"stall_threshold": "fast"}, IvyTypeError, SECONDS + "'fast'"),
+    ({"stall_threshold": [0.1]}, IvyTypeError, SECONDS + "[0.1]"),
+    ({"stall_action": "kill"}, IvyValueError, ACTION + "'kill'"),
+    ({"stall_action": 1}, IvyTypeError, ACTION + "1"),
+    (
+        {"stall_threshold": None, "stall_action": "fail"},
+        IvyValueError,
+        'stall_action="fail" needs the stall watchdog, and stall_threshold=None turns it off',
+    ),
+]
+
+
+@pytest.mark.parametrize(("options", "error", "message"), BAD_OPTIONS)
+def test_bad_stall_options_are_rejected(
+    options: dict[str, object], error: type[Exception], message: str
+) -> None:
+    expected = "^" + re.escape(f"Scheduler: {message}") + "$"
+    with pytest.raises(error, match=expected):
+        Scheduler(period=None, **options)  # type: ignore[arg-type]
+    with pytest.raises(error, match=expected):
+        SyncScheduler(**options)  # type: ignore[arg-type]
+
+
+# -- where it may raise ---------------------------------------------------------------------------
+
+
+def test_the_watchdog_names_user_code_and_may_raise_there() -> None:
+    site = site_of(sys._getframe())
+    assert site.where == f"{__file__}:{sys._getframe().f_lineno - 1}"
+    assert site.function == "test_the_watchdog_names_user_code_and_may_raise_there"
+    assert site.raisable
+
+
+async def test_the_watchdog_never_raises_into_ivy_asyncs_own_code() -> None:
+    callers: list[str] = []
+    sites: list[Site] = []
+
+    def on_end(condition: EndCondition) -> None:
+        caller = sys._getframe().f_back  # the scheduler's code that calls hooks
+        assert caller is not None
+        callers.append(caller.f_code.co_filename)
+        sites.append(site_of(caller))  # what the watchdog would see, had the hook just returned
+
+    async with manual() as sched:
+        sched.schedule(Command(forever, name="arm", on_end=on_end))
+        await sched.settle()
+        sched.cancel_all()
+        await sched.settle()
+    assert callers[0].endswith("_scheduler.py")
+    [site] = sites
+    assert not site.raisable
+    assert site.where == "<no user code>"  # ivy_async's task ran the hook: no user code below

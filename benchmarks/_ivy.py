@@ -47,6 +47,7 @@ __all__ = [
     "run_on",
     "schedule_cost_us",
     "utility_us",
+    "watchdog_on_off_us",
 ]
 
 T = TypeVar("T")
@@ -212,6 +213,47 @@ async def instant_us(n: int, rounds: int) -> float:
     if hits[0] != n * (rounds + 1):
         raise RuntimeError(f"instant: {hits[0]} calls, expected {n * (rounds + 1)}")
     return statistics.median(samples)
+
+
+# -- the stall watchdog ---------------------------------------------------------------------------
+
+
+async def watchdog_on_off_us(
+    kind: str, n: int, ticks: int, on_first: bool = True
+) -> tuple[float, float]:
+    """µs per tick of ``n`` busy commands (``kind``: "coroutine" or "built") with the stall
+    watchdog on, and with it off: two schedulers in one event loop, ticked in turn, so that a
+    busy neighbour slows both sides alike. Each goes first every other tick, and ``on_first``
+    says which is made first (both orders cost a little: measure with both)."""
+    counts = [0] * (2 * n)
+    spent = [0, 0]
+    thresholds = (0.1, None) if on_first else (None, 0.1)
+    async with (
+        Scheduler(period=None, clock=VirtualClock(), stall_threshold=thresholds[0]) as first,
+        Scheduler(period=None, clock=VirtualClock(), stall_threshold=thresholds[1]) as second,
+    ):
+        on, off = (first, second) if on_first else (second, first)
+        for side, sched in enumerate((first, second)):
+            for i in range(side * n, side * n + n):
+                if kind == "coroutine":
+                    sched.schedule(Command(_counter_body(counts, i), name=f"busy{i}"))
+                else:
+                    built = Command.build().named(f"built{i}").set_execute(_bumper(counts, i))
+                    sched.schedule(built)
+            await sched.settle()
+        for _ in range(WARMUP_TICKS):
+            await on.tick()
+            await off.tick()
+        with gc_paused():
+            for tick in range(ticks):
+                for side in (0, 1) if tick % 2 else (1, 0):
+                    start = clock_ns()
+                    await (on, off)[side].tick()
+                    spent[side] += clock_ns() - start
+        _check(counts, ticks + WARMUP_TICKS, f"watchdog on/off, {kind}")
+        on.cancel_all()
+        off.cancel_all()
+    return spent[0] / ticks / 1000.0, spent[1] / ticks / 1000.0
 
 
 # -- mixed and parked -----------------------------------------------------------------------------

@@ -170,6 +170,37 @@ def _pair(
     )
 
 
+def _watchdog_cost(cfg: Config, kind: str) -> Row:
+    """What the stall watchdog adds to each slice: ``N`` busy commands with it on beside ``N``
+    with it off, ticked in turn (:func:`._ivy.watchdog_on_off_us`), once made on-first and once
+    off-first per round; the figure is the median over rounds of the difference, over N."""
+    n = max(cfg.sizes)
+    rounds = 1 if cfg.smoke else max(cfg.rounds, 7)  # a difference of a few percent: more rounds
+    on: list[float] = []
+    off: list[float] = []
+    per_slice: list[float] = []
+    for _ in range(rounds):
+        pairs = [
+            _ivy.run_on("asyncio", _ivy.watchdog_on_off_us, kind, n, cfg.ticks, on_first)
+            for on_first in (True, False)
+        ]
+        on += [pair[0] for pair in pairs]
+        off += [pair[1] for pair in pairs]
+        per_slice.append(sum(a - b for a, b in pairs) / 2 / n)
+    return Row(
+        group="stall watchdog",
+        name=f"busy {kind} N={n}: on − off, per slice",
+        backend="asyncio",
+        value=_median(per_slice),
+        unit="µs/slice",
+        target="≤ 0.1 µs",
+        limit=0.1,
+        limit_of="value",
+        note=f"µs per tick: on {_median(on):.1f}, off {_median(off):.1f} ({rounds} rounds)",
+        samples={"on": on, "off": off, "per slice": per_slice},
+    )
+
+
 def _rows(cfg: Config) -> Iterator[Row]:
     ticks, rounds = cfg.ticks, cfg.rounds
     backends = _ivy.available_backends()
@@ -224,6 +255,10 @@ def _rows(cfg: Config) -> Iterator[Row]:
             "busy built/utility", f"instant(fn): schedule {n} + settle", "asyncio", rounds,
             partial(_ivy.run_on, "asyncio", _ivy.instant_us, n, 3), "", None, unit="µs",
         )  # fmt: skip
+
+    # The stall watchdog's slice record, on the two hot paths it touches.
+    for kind in ("coroutine", "built"):
+        yield _watchdog_cost(cfg, kind)
 
     # Mixed: 10% busy, 90% on long timers.
     for backend in [b for b in backends if b != "trio"]:

@@ -20,12 +20,20 @@ sites (a step program's start, hooks, bindings, predicates) go through :meth:`Wa
 parent's body) names itself for as long as it runs and then gives the record back, keeping the
 ``since`` of the outermost slice, since that is when the loop was taken.
 
-The thread wakes every quarter threshold and reads the record. When one hold has lasted longer
-than the threshold, it takes the loop thread's current frame (``sys._current_frames()``), walks
-out to the innermost frame of user code, reads the record again (unchanged, or the frame may
-belong to a later slice), and reports: a WARNING on the ``ivy_async`` logger at once, and a
-:class:`~ivy_async.events.Stalled` event that the loop thread emits as soon as it runs again (the
-event bus and its consumers live on the loop thread). One report per hold, however long it lasts.
+The thread wakes every quarter threshold and reads the record. When it has watched one hold
+last longer than the threshold, it takes the loop thread's current frame
+(``sys._current_frames()``), walks out to the innermost frame of user code, reads the record again
+(unchanged, or the frame may belong to a later slice), and reports: a WARNING on the ``ivy_async``
+logger at once, and a :class:`~ivy_async.events.Stalled` event that the loop thread emits as soon
+as it runs again (the event bus and its consumers live on the loop thread). One report per hold,
+however long it lasts.
+
+Only time the thread watched the loop thread spend in the hold counts towards the threshold. A
+look that comes late, because a garbage collection held the GIL or the whole process was
+descheduled, adds no more than a normal gap between looks; time the loop thread spent runnable
+but waiting for a CPU (Linux keeps it per thread, in ``/proc/self/task/<id>/schedstat``) adds
+nothing. So a loaded machine is not blamed on whichever slice it happened to interrupt. The
+report still says how long the loop was held in all.
 
 Failing a stall in place
 ------------------------
@@ -44,9 +52,10 @@ that window as far as it can be closed from Python.
 CPython delivers the exception at the next bytecode the loop thread executes. A ``time.sleep`` or
 a blocking read releases the GIL, so it is reported while it lasts, and the exception arrives
 when the call returns. A C call that holds the GIL (``sum(range(10**9))``, a catastrophic regular
-expression, a big ``sorted``) stops this thread too: the report comes when the call returns, if
-the slice is still running then. A caught exception (``except Exception:`` around the stalled
-loop) is raised again after every further threshold the hold lasts.
+expression, a big ``sorted``) stops this thread too: it cannot look while the call lasts, so the
+call is reported only if the slice goes on holding the loop for a threshold after it returns.
+A caught exception (``except Exception:`` around the stalled loop) is raised again after every
+further threshold the hold lasts.
 
 Invariants
 ----------
@@ -262,6 +271,41 @@ def _set_async_exc(thread: int, exc: type[BaseException] | None) -> int:
     return int(ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread), obj))
 
 
+class _RunQueueWait:
+    """How long a thread has waited for a CPU, runnable but not running (Linux's schedstat).
+
+    Elsewhere, or where the kernel does not keep it, it reads as never.
+    """
+
+    __slots__ = ("_fd", "_last")
+
+    def __init__(self, native_id: int) -> None:
+        try:
+            self._fd: int | None = os.open(f"/proc/self/task/{native_id}/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+        self._last = self._read()
+
+    def _read(self) -> float:
+        if self._fd is None:
+            return 0.0
+        try:
+            return int(os.pread(self._fd, 64, 0).split()[1]) / 1e9
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
+    def since_last(self) -> float:
+        """Seconds of waiting since the last call (or since this was made)."""
+        now = self._read()
+        waited, self._last = max(now - self._last, 0.0), now
+        return waited
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
 class _Report:
     """One stall, as the watchdog saw it; the loop thread turns it into a Stalled event."""
 
@@ -285,6 +329,7 @@ class Watchdog:
 
     __slots__ = (
         "_lock",
+        "_loop_native",
         "_loop_thread",
         "_pending",
         "_sched",
@@ -311,6 +356,7 @@ class Watchdog:
         self._wake = threading.Event()
         self._stopped = False
         self._loop_thread = 0
+        self._loop_native = 0
         self._thread: threading.Thread | None = None
 
     # -- the loop thread's side ------------------------------------------------------------------
@@ -318,6 +364,7 @@ class Watchdog:
     def start(self) -> None:
         """Watch the calling thread (the event loop's) from now on."""
         self._loop_thread = threading.get_ident()
+        self._loop_native = threading.get_native_id()
         self._thread = threading.Thread(
             target=self._watch, name="ivy_async stall watchdog", daemon=True
         )
@@ -397,15 +444,30 @@ class Watchdog:
 
     def _watch(self) -> None:
         interval = max(self.threshold / 4, _MIN_INTERVAL)
+        # Only time this thread saw the loop thread spend in the hold counts towards a stall: a
+        # look that comes late (a garbage collection or a C call holding the GIL, the process
+        # descheduled) adds at most a normal gap, and time the loop thread spent waiting for a
+        # CPU (Linux tells, per thread) adds nothing, so that a busy machine is not blamed on
+        # whichever slice it happened to interrupt.
+        gap = 2 * interval + sys.getswitchinterval()
+        waited = _RunQueueWait(self._loop_native)
+        watched_since = -1.0  # the ``since`` of the hold being watched
+        seen = last_look = 0.0  # how long the hold has been seen held; when it was last looked at
         report: _Report | None = None  # the last hold reported
         retry_at = 0.0  # when to raise into that hold (again), with stall_action="fail"
         try:
             while not self._wake.wait(interval):
+                now = perf_counter()
                 who, what, since = self.who, self.what, self.since
                 if who is None:
                     continue
-                now = perf_counter()
-                if now - since < self.threshold:
+                lost = waited.since_last()
+                if since != watched_since:
+                    watched_since, seen = since, min(max(now - since - lost, 0.0), gap)
+                else:
+                    seen += min(max(now - last_look - lost, 0.0), gap)
+                last_look = now
+                if seen < self.threshold:
                     continue
                 known = report is not None and report.since == since
                 if known and not (self.fail and now >= retry_at):
@@ -422,6 +484,8 @@ class Watchdog:
                     retry_at = perf_counter() + self.threshold
         except Exception:  # pragma: no cover - a bug in the watchdog must not go unnoticed
             logger.exception("the ivy_async stall watchdog failed; stalls are no longer reported")
+        finally:
+            waited.close()
 
     def _log(self, report: _Report) -> None:
         if report.run is not None:

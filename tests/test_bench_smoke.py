@@ -15,5 +15,8 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     groups = {row["group"] for row in report["rows"]}
     assert {"busy coroutine", "busy built/utility", "mixed 10% busy / 90% sleeping"} <= groups
     assert {"parked", "schedule()", "handover", "memory", "periodic loop"} <= groups
-    assert all(row["value"] > 0 for row in report["rows"] if row["group"] != "periodic loop")
+    assert {"stall watchdog"} <= groups
+    # The periodic loop's error and the watchdog's cost (a difference of two timings) may be 0.
+    differences = ("periodic loop", "stall watchdog")
+    assert all(row["value"] > 0 for row in report["rows"] if row["group"] not in differences)
     assert all(row["met"] is None for row in report["rows"])  # a smoke run judges nothing

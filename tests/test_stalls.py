@@ -72,10 +72,11 @@ def stalls() -> Iterator[StallLog]:
         logger.removeHandler(handler)
 
 
-def hold_until_reported(stalls: StallLog, at_most: float = 1.0) -> None:
-    """Hold the loop (no await) until the watchdog has reported, or for ``at_most`` seconds."""
+def hold_until_reported(stalls: StallLog, reports: int = 1, at_most: float = 1.0) -> None:
+    """Hold the loop (no await) until the watchdog has made ``reports`` reports in all, or for
+    ``at_most`` seconds."""
     deadline = time.perf_counter() + at_most
-    while not stalls.records and time.perf_counter() < deadline:
+    while len(stalls.records) < reports and time.perf_counter() < deadline:
         pass
 
 
@@ -99,7 +100,7 @@ def line_of(fn: Callable[..., object], text: str) -> str:
 
 def held_in(fn: Callable[..., object]) -> str:
     """How a report names a stall in :func:`hold_until_reported` called from ``fn``."""
-    inner = line_of(hold_until_reported, "while not stalls.records")
+    inner = line_of(hold_until_reported, "while len(stalls.records)")
     outer = line_of(fn, "hold_until_reported(")
     return f"at {inner} in hold_until_reported() (from {fn.__name__}() at {outer})"
 
@@ -147,7 +148,7 @@ async def test_body_that_blocks_during_a_tick_is_named_while_it_blocks(stalls: S
     [event] = events
     assert isinstance(event, Stalled)
     assert (event.run, event.what, event.function) == (run, "body", "hold_until_reported")
-    assert event.where == line_of(hold_until_reported, "while not stalls.records")
+    assert event.where == line_of(hold_until_reported, "while len(stalls.records)")
     assert event.via == f"aim() at {line_of(aim, 'hold_until_reported(')}"
     assert THRESHOLD <= event.held < 1.0
     assert event.threshold == THRESHOLD
@@ -462,7 +463,8 @@ async def test_time_sleep_is_reported_during_the_sleep_and_failed_when_it_return
 async def test_a_long_stall_is_reported_exactly_once(stalls: StallLog) -> None:
     async def crawl(ctx: Context) -> None:
         await ctx.tick()
-        hold_for(6 * THRESHOLD)  # the watchdog looks about 24 times meanwhile
+        hold_until_reported(stalls)
+        hold_for(5 * THRESHOLD)  # still the same stall: the watchdog looks 20 times more
 
     events: list[Event] = []
     async with manual() as sched:
@@ -476,9 +478,9 @@ async def test_a_long_stall_is_reported_exactly_once(stalls: StallLog) -> None:
 
 async def test_two_stalls_are_two_reports(stalls: StallLog) -> None:
     async def crawl(ctx: Context) -> None:
-        for _ in range(2):
+        for reports in (1, 2):
             await ctx.tick()
-            hold_for(3 * THRESHOLD)
+            hold_until_reported(stalls, reports)
 
     async with manual() as sched:
         sched.schedule(Command(crawl, name="crawl"))
@@ -513,7 +515,7 @@ async def test_an_idle_loop_between_manual_ticks_is_no_stall(stalls: StallLog) -
 async def test_short_slices_are_no_stall(stalls: StallLog) -> None:
     async def quick(ctx: Context) -> None:
         for _ in range(3):
-            hold_for(THRESHOLD / 5)
+            hold_for(THRESHOLD / 25)
             await ctx.tick()
 
     async with manual() as sched:

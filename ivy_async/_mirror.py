@@ -40,6 +40,7 @@ from ._events import (
     Rejected,
     Resumed,
     Scheduled,
+    Stalled,
     Started,
     Suspended,
     TickOverrun,
@@ -70,6 +71,7 @@ _EVENT_KINDS: tuple[type[Event], ...] = (
     Failed,
     HookFailed,
     TickOverrun,
+    Stalled,
 )
 logger = logging.getLogger("ivy_async")
 _EARLY = 1e-6  # a tick at 0.0999999 s is the 0.1 s update (virtual clocks add up periods)

@@ -47,6 +47,7 @@ from ._events import (
     Rejected,
     Resumed,
     Scheduled,
+    Stalled,
     Started,
     Suspended,
     Tick,
@@ -378,6 +379,22 @@ class TraceRecorder:
         }
         self._instant(str(event), "overrun", event.time, SCHEDULER_PID, _TICKS_TID, args, scope="g")
 
+    def _on_stalled(self, event: Stalled) -> None:
+        args: dict[str, Any] = {
+            "what": event.what,
+            "where": event.where,
+            "function": event.function,
+            "via": event.via,
+            "held_ms": round(event.held * 1e3, 4),
+            "failed": event.failed,
+        }
+        run = event.run
+        if run is None:  # the tick's own user code (bindings, predicates)
+            self._instant(str(event), "stall", event.time, SCHEDULER_PID, _TICKS_TID, args)
+        else:
+            args = self._base_args(run) | args
+            self._instant(str(event), "stall", event.time, COMMANDS_PID, self._cmd_tid(run), args)
+
     # -- export ---------------------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
@@ -470,6 +487,7 @@ _HANDLERS: dict[type[Event], Any] = {
     HookFailed: TraceRecorder._on_hook_failed,
     Tick: TraceRecorder._on_tick,
     TickOverrun: TraceRecorder._on_overrun,
+    Stalled: TraceRecorder._on_stalled,
 }
 
 

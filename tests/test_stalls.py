@@ -38,6 +38,10 @@ from ivy_async._watchdog import Site, site_of
 from ivy_async.events import Event, HookFailed, Stalled
 from ivy_async.sync import SyncScheduler
 from ivy_async.testing import VirtualClock
+from ivy_async.trace import COMMANDS_PID, SCHEDULER_PID, TraceRecorder
+
+from .test_mirror import RecordingSink, mirror
+from .test_trace import check_chrome_trace
 
 pytestmark = pytest.mark.anyio
 
@@ -525,6 +529,45 @@ async def test_short_slices_are_no_stall(stalls: StallLog) -> None:
             await sched.tick()
         assert run.state is RunState.FINISHED
     assert stalls.records == []
+
+
+async def test_a_stall_is_an_instant_in_the_trace_on_its_commands_track(stalls: StallLog) -> None:
+    async def crawl(ctx: Context) -> None:
+        hold_until_reported(stalls)
+
+    def pressed() -> bool:
+        hold_until_reported(stalls, 2)
+        return False
+
+    async with manual() as sched:
+        recorder = TraceRecorder(sched)
+        sched.schedule(Command(crawl, name="crawl"))
+        await sched.settle()
+        sched.bind(pressed)
+        await sched.tick()
+    data = recorder.to_dict()
+    check_chrome_trace(data)
+    body, binding = [e for e in data["traceEvents"] if e.get("cat") == "stall"]
+    assert body["pid"] == COMMANDS_PID
+    assert body["args"]["command"] == "crawl"
+    assert body["args"]["via"] == f"crawl() at {line_of(crawl, 'hold_until_reported(')}"
+    assert body["args"]["held_ms"] >= THRESHOLD * 1e3
+    assert binding["pid"] == SCHEDULER_PID
+    assert binding["args"]["what"] == "bindings"
+
+
+async def test_a_stall_is_one_line_of_a_mirror(stalls: StallLog) -> None:
+    async def crawl(ctx: Context) -> None:
+        hold_until_reported(stalls)
+
+    sink = RecordingSink()
+    async with manual() as sched:
+        mirror(sched, sink)
+        sched.schedule(Command(crawl, name="crawl"))
+        await sched.settle()
+    [line] = [text for text in sink.events if "stalled" in text]
+    assert line.startswith("crawl (body) stalled: held the event loop for ")
+    assert line.endswith(f"(from crawl() at {line_of(crawl, 'hold_until_reported(')})")
 
 
 # -- configuration --------------------------------------------------------------------------------

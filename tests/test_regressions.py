@@ -7,6 +7,7 @@ Each test is the smallest deterministic reproduction of what the stateful suite
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Awaitable
 
 import anyio
@@ -26,6 +27,7 @@ from ivy_async import (
     parallel,
     sequential,
 )
+from ivy_async.events import Tick
 from ivy_async.testing import VirtualClock
 
 from .helpers import Log, ticking
@@ -690,3 +692,33 @@ async def test_a_childs_async_end_hook_still_waiting_when_its_parent_resumes_is_
     release.set()
     await sched.settle()
     assert log == ["hook begins", "hook ends", "second starts"]
+
+
+async def test_time_sleep_in_a_start_segment_between_periodic_ticks_is_reported_while_it_sleeps(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # A start segment scheduled between two ticks of a 20 ms loop slept 0.1 s: the loop missed
+    # five ticks and nothing said so (the overrun report only covers a tick's own slices).
+    # Now the stall watchdog names it, while it sleeps, at two periods.
+    def stall_reports() -> list[str]:
+        return [r.getMessage() for r in caplog.records if r.getMessage().startswith("stall:")]
+
+    seen_during: list[str] = []
+
+    async def read_camera(ctx: Context) -> None:
+        time.sleep(0.1)
+        deadline = time.perf_counter() + 1.0
+        while not stall_reports() and time.perf_counter() < deadline:
+            time.sleep(0.01)  # a loaded machine may take longer: still the same stall
+        seen_during.extend(stall_reports())
+
+    caplog.set_level(logging.WARNING, logger="ivy_async")
+    async with Scheduler(period=0.02) as sched:
+        with anyio.fail_after(3):
+            async with sched.events.stream(Tick) as ticks:
+                await ticks.__anext__()  # a tick is over: the next one is 20 ms away
+            await sched.schedule(Command(read_camera, name="read camera")).wait()
+    [report] = seen_during
+    assert "command 'read camera' (body) has held the event loop for " in report
+    assert "(threshold 40 ms)" in report
+    assert "in read_camera()" in report

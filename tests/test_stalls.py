@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import random
 import re
 import sys
 import threading
@@ -30,12 +31,13 @@ from ivy_async import (
     EndCondition,
     IvyTypeError,
     IvyValueError,
+    Run,
     RunState,
     Scheduler,
     StallError,
 )
 from ivy_async._watchdog import Site, site_of
-from ivy_async.events import Event, HookFailed, Stalled
+from ivy_async.events import Event, HookFailed, Stalled, Started
 from ivy_async.sync import SyncScheduler
 from ivy_async.testing import VirtualClock
 from ivy_async.trace import COMMANDS_PID, SCHEDULER_PID, TraceRecorder
@@ -459,6 +461,83 @@ async def test_time_sleep_is_reported_during_the_sleep_and_failed_when_it_return
     assert run.exception.where == line_of(nap, "time.sleep(0.3)")
     assert took >= 0.3  # the sleep is not interrupted: the exception arrives when it returns
     assert reported_after < 0.25  # but the report came during it
+
+
+async def test_stalls_failed_in_place_amid_churn_leave_the_scheduler_whole() -> None:
+    # Bodies, built commands and end hooks that hold the loop for 0-8 ms against a 3 ms
+    # threshold, scheduled, bumped and cancelled on three shared requirements: StallErrors land
+    # at arbitrary moments. Had one ever landed in the scheduler's own code, a run would end
+    # twice or never, a tick would raise, or the tables would not empty.
+    rng = random.Random(14)
+    internal: list[logging.LogRecord] = []
+    ends: dict[str, list[EndCondition]] = {}
+    started: set[str] = set()
+    runs: list[Run] = []
+
+    class Internal(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if "internal error" in record.getMessage():
+                internal.append(record)
+
+    def busy(ms: float) -> None:
+        hold_for(ms / 1e3)
+
+    def make(i: int) -> Command:
+        name = f"c{i}"
+        ends[name] = []
+        hold = rng.uniform(0, 8)
+
+        def on_end(condition: EndCondition) -> None:
+            ends[name].append(condition)
+            busy(rng.uniform(0, 4))
+
+        requires = rng.sample(["arm", "wrist", "shooter"], rng.randint(0, 2))
+        priority = rng.randint(0, 2)
+        if rng.random() < 0.5:
+
+            async def body(ctx: Context) -> None:
+                for _ in range(rng.randint(1, 4)):
+                    busy(hold)
+                    await ctx.tick()
+
+            return Command(body, name=name, requires=requires, priority=priority, on_end=on_end)
+        return (
+            Command.build()
+            .named(name)
+            .set_execute(lambda: busy(hold))
+            .set_done(lambda: rng.random() < 0.3)
+            .set_end(on_end)
+            .requiring(*requires)
+            .set_priority(priority)
+        )
+
+    handler = Internal()
+    logging.getLogger("ivy_async").addHandler(handler)
+    try:
+        with anyio.fail_after(20):
+            async with Scheduler(
+                period=None, clock=VirtualClock(), stall_threshold=0.003, stall_action="fail"
+            ) as sched:
+                sched.events.subscribe(lambda e: started.add(e.name), Started)
+                for i in range(60):
+                    runs.append(sched.schedule(make(i)))
+                    if rng.random() < 0.2:
+                        sched.cancel(rng.choice(runs))
+                    await sched.tick()
+                probe = sched.schedule(Command(forever, name="probe", requires="arm", priority=9))
+                await sched.tick()
+                assert probe.state is RunState.RUNNING
+    finally:
+        logging.getLogger("ivy_async").removeHandler(handler)
+    assert internal == []
+    failed = [r for r in runs if r.exception is not None]
+    assert failed, "no stall was failed in place: the scenario tested nothing"
+    assert all(isinstance(r.exception, StallError) for r in failed)
+    for name in started:
+        if name != "probe":
+            terminal = [c for c in ends[name] if c is not EndCondition.SUSPENDED]
+            assert len(terminal) == 1, f"{name} got {ends[name]}"
+    assert sched.snapshot().runs == ()
 
 
 # -- once per stall, and only stalls --------------------------------------------------------------

@@ -41,13 +41,12 @@ With ``stall_action="fail"`` the watchdog then raises :class:`~ivy_async.StallEr
 loop thread, in the stalled code, with CPython's ``PyThreadState_SetAsyncExc``; the code fails the
 way any raising command fails, and everyone else carries on. The exception must land in user code,
 never in ivy_async's own bookkeeping (a raise between two lines of the scheduler would break its
-invariants), so the watchdog raises only when the record still names the same hold and the
-innermost frame outside the standard library is user code, holding a lock that closing the
-scheduler also takes; right after raising it looks again and withdraws the exception (the same
-call with NULL) if the loop thread has moved on meanwhile. The loop thread cannot run between the
-look and the raise unless the interpreter hands it the GIL in between, which it does only after
-its switch interval (5 ms) and the watchdog's checks take microseconds; the second look closes
-that window as far as it can be closed from Python.
+invariants), and once raised it cannot be taken back (see :meth:`Watchdog._raise`). So the
+watchdog first takes the GIL afresh, which leaves the loop thread unable to run for a switch
+interval (5 ms); then, holding a lock that closing the scheduler also takes, it checks that the
+record still names the same hold and that the innermost frame outside the standard library is
+user code, and raises only if those checks took less than a fifth of the switch interval. The
+only instructions between its last check and the raise are a comparison and the call.
 
 CPython delivers the exception at the next bytecode the loop thread executes. A ``time.sleep`` or
 a blocking read releases the GIL, so it is reported while it lasts, and the exception arrives
@@ -75,13 +74,14 @@ import site
 import sys
 import sysconfig
 import threading
+import time
 import types
 from collections import deque
 from collections.abc import Awaitable, Generator
 from dataclasses import dataclass
 from importlib.util import find_spec
 from time import perf_counter
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 from ._errors import IvyTypeError, IvyValueError, StallError
 from ._events import Stalled
@@ -106,8 +106,6 @@ DEFAULT_MANUAL_THRESHOLD = 0.1
 
 _MIN_INTERVAL = 0.001  # the thread never wakes more often than this, whatever the threshold
 
-StallAction = Literal["report", "fail"]
-
 
 def check_stall_options(
     threshold: object, action: object, period: float | None, where: str
@@ -126,7 +124,7 @@ def check_stall_options(
                 "stall_threshold=None turns it off"
             )
         return None, False
-    if threshold == "auto":
+    if isinstance(threshold, str) and threshold == "auto":
         seconds = DEFAULT_MANUAL_THRESHOLD if period is None else 2 * period
     elif isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
         raise IvyTypeError(
@@ -479,7 +477,7 @@ class Watchdog:
                     report = _Report(who, what, since, site, now - since)
                     self._log(report)
                     self._pending.append(report)
-                if self.fail and site.raisable and self._raise(report, site, now - since):
+                if self.fail and site.raisable and self._raise(report, now - since):
                     report.failed = True
                     retry_at = perf_counter() + self.threshold
         except Exception:  # pragma: no cover - a bug in the watchdog must not go unnoticed
@@ -504,15 +502,32 @@ class Watchdog:
             "; failing it in place" if self.fail else "",
         )
 
-    def _raise(self, report: _Report, site: Site, held: float) -> bool:
-        """Raise StallError in the loop thread if it is still in this hold's user code."""
+    def _raise(self, report: _Report, held: float) -> bool:
+        """Raise StallError in the loop thread if it is still in this hold's user code.
+
+        A raise cannot be taken back: ``PyThreadState_SetAsyncExc`` with NULL clears the
+        thread's exception, but CPython (3.11, 3.12) then keeps its interpreter-wide "an
+        asynchronous exception is pending" flag up, and under a tracer (coverage, a debugger)
+        every thread spins on it at its next instruction, for good. So the checks come first,
+        with the loop thread unable to run until the raise: this thread takes the GIL afresh
+        (the loop thread cannot be handed it back before a switch interval, 5 ms, has passed),
+        looks, and raises only if the looking took less than a fifth of that.
+        """
         run = report.run
         if run is None:
             return False  # tick work of no run: there is no command to fail
         thread = self._loop_thread
+        raise_in = ctypes.pythonapi.PyThreadState_SetAsyncExc
+        args = (ctypes.c_ulong(thread), ctypes.py_object(StallError))
+        safe = sys.getswitchinterval() / 5
         with self._lock:
+            time.sleep(0.0001)  # give the GIL up, so as to hold it afresh
+            fresh = perf_counter()
+            site = site_of(sys._current_frames().get(thread))
             if self._stopped or self.who is not run or self.since != report.since:
                 return False
+            if not site.raisable:
+                return False  # in ivy_async's or the event loop's code now: next time
             _raised[thread] = (
                 run.command.name,
                 report.what,
@@ -521,13 +536,10 @@ class Watchdog:
                 site.via,
                 held,
             )
-            _set_async_exc(thread, StallError)
-            # Look again: had the loop thread moved on before the raise, take it back.
-            now = site_of(sys._current_frames().get(thread))
-            if self.who is not run or self.since != report.since or not now.raisable:
-                _set_async_exc(thread, None)
-                # Already claimed: it was delivered (and the stalled code failed at once).
-                return _raised.pop(thread, None) is None
+            if perf_counter() - fresh > safe:  # slowed down (a tracer, a descheduled thread)
+                del _raised[thread]
+                return False
+            raise_in(*args)  # nothing between the clock's read and here can hand the GIL over
         return True
 
 

@@ -17,10 +17,12 @@ import logging
 import math
 import random
 import re
+import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import anyio
 import pytest
@@ -464,15 +466,17 @@ async def test_time_sleep_is_reported_during_the_sleep_and_failed_when_it_return
 
 
 async def test_stalls_failed_in_place_amid_churn_leave_the_scheduler_whole() -> None:
-    # Bodies, built commands and end hooks that hold the loop for 0-8 ms against a 3 ms
-    # threshold, scheduled, bumped and cancelled on three shared requirements: StallErrors land
-    # at arbitrary moments. Had one ever landed in the scheduler's own code, a run would end
-    # twice or never, a tick would raise, or the tables would not empty.
+    # Bodies, built commands and end hooks that hold the loop for 0-15 ms against a 3 ms
+    # threshold, and every fifth command a `while True:` that only a StallError ends, scheduled,
+    # bumped and cancelled on three shared requirements: StallErrors land at arbitrary moments.
+    # Had one ever landed in the scheduler's own code, a run would end twice or never, a tick
+    # would raise, or the tables would not empty.
     rng = random.Random(14)
     internal: list[logging.LogRecord] = []
     ends: dict[str, list[EndCondition]] = {}
     started: set[str] = set()
     runs: list[Run] = []
+    spinners: list[str] = []
 
     class Internal(logging.Handler):
         def emit(self, record: logging.LogRecord) -> None:
@@ -485,14 +489,29 @@ async def test_stalls_failed_in_place_amid_churn_leave_the_scheduler_whole() -> 
     def make(i: int) -> Command:
         name = f"c{i}"
         ends[name] = []
-        hold = rng.uniform(0, 8)
+        hold = rng.uniform(0, 15)
 
         def on_end(condition: EndCondition) -> None:
             ends[name].append(condition)
-            busy(rng.uniform(0, 4))
+            busy(rng.uniform(0, 8))
 
         requires = rng.sample(["arm", "wrist", "shooter"], rng.randint(0, 2))
         priority = rng.randint(0, 2)
+        if i % 5 == 0:
+            spinners.append(name)
+
+            def spin() -> None:
+                while True:
+                    pass
+
+            if i % 10 == 0:
+                return Command.build().named(name).set_execute(spin).set_end(on_end)
+
+            async def spin_body(ctx: Context) -> None:
+                await ctx.tick()
+                spin()
+
+            return Command(spin_body, name=name, on_end=on_end)
         if rng.random() < 0.5:
 
             async def body(ctx: Context) -> None:
@@ -519,7 +538,7 @@ async def test_stalls_failed_in_place_amid_churn_leave_the_scheduler_whole() -> 
                 period=None, clock=VirtualClock(), stall_threshold=0.003, stall_action="fail"
             ) as sched:
                 sched.events.subscribe(lambda e: started.add(e.name), Started)
-                for i in range(60):
+                for i in range(40):
                     runs.append(sched.schedule(make(i)))
                     if rng.random() < 0.2:
                         sched.cancel(rng.choice(runs))
@@ -530,14 +549,71 @@ async def test_stalls_failed_in_place_amid_churn_leave_the_scheduler_whole() -> 
     finally:
         logging.getLogger("ivy_async").removeHandler(handler)
     assert internal == []
-    failed = [r for r in runs if r.exception is not None]
-    assert failed, "no stall was failed in place: the scenario tested nothing"
-    assert all(isinstance(r.exception, StallError) for r in failed)
+    failed = {r.command.name for r in runs if r.state is RunState.FAILED}
+    assert (
+        set(spinners) - {r.command.name for r in runs if r.state is RunState.INTERRUPTED} <= failed
+    )
+    assert failed & set(spinners), "no stall was failed in place: the scenario tested nothing"
+    assert all(isinstance(r.exception, StallError) for r in runs if r.exception is not None)
     for name in started:
         if name != "probe":
             terminal = [c for c in ends[name] if c is not EndCondition.SUSPENDED]
             assert len(terminal) == 1, f"{name} got {ends[name]}"
     assert sched.snapshot().runs == ()
+
+
+TRACED_ROBOT = """
+import sys, threading
+import anyio
+from ivy_async import Command, RunState, Scheduler, StallError
+
+def tracer(frame, event, arg):
+    return tracer
+
+async def spin(ctx):
+    await ctx.tick()
+    while True:
+        pass
+
+async def drive(ctx):
+    while True:
+        await ctx.tick()
+
+async def main():
+    async with Scheduler(period=None, stall_threshold=0.02, stall_action="fail") as sched:
+        stuck = sched.schedule(Command(spin, name="spin"))
+        other = sched.schedule(Command(drive, name="drive"))
+        await sched.settle()
+        for _ in range(20):
+            await sched.tick()
+        assert stuck.state is RunState.FAILED and isinstance(stuck.exception, StallError)
+        assert other.state is RunState.RUNNING
+    print("done")
+
+threading.settrace(tracer)
+sys.settrace(tracer)
+anyio.run(main, backend=sys.argv[1])
+"""
+
+
+def test_failing_a_stall_in_place_under_a_tracer_leaves_the_process_running(
+    anyio_backend: str, tmp_path: Path
+) -> None:
+    # Taking back a raised exception (PyThreadState_SetAsyncExc with NULL) leaves CPython's
+    # "asynchronous exception pending" flag up: under a tracer (coverage, a debugger) every
+    # thread then spins at its next instruction. The watchdog used to do that when a slow
+    # (traced) look let the stalled command fail before the look was over; it now never takes a
+    # raise back. A Python-level tracer makes every look slow.
+    script = tmp_path / "traced_robot.py"
+    script.write_text(TRACED_ROBOT)
+    done = subprocess.run(
+        [sys.executable, str(script), anyio_backend],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "done"
 
 
 # -- once per stall, and only stalls --------------------------------------------------------------

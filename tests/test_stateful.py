@@ -1354,6 +1354,10 @@ class World:
             self.fail(f"{where}: scheduler has live runs the model does not: {unknown}")
         if sched._busy != 0:
             self.fail(f"{where}: scheduler busy={sched._busy} after settle()")
+        watch = sched._watch  # on by default; every slice and hook it was told of has ended
+        if watch is None or watch.who is not None or watch.what is not None:
+            record = None if watch is None else (watch.who, watch.what)
+            self.fail(f"{where}: the stall watchdog's record is {record!r} at rest")
 
     async def probe(self, where: str) -> None:
         """A fresh command on a fresh requirement must still run: the scheduler survived."""

@@ -142,6 +142,11 @@ def check_stall_options(
             f'{where}: stall_action="fail" raises into the stalled code with CPython\'s '
             f"PyThreadState_SetAsyncExc, which {sys.implementation.name} does not have"
         )
+    if fail and not getattr(sys, "_is_gil_enabled", lambda: True)():
+        raise IvyValueError(
+            f'{where}: stall_action="fail" relies on the GIL to raise only into user code; '
+            "this interpreter runs without it"
+        )
     return seconds, fail
 
 

@@ -269,11 +269,6 @@ def claim_raised() -> tuple[str, str, str, str, str, float]:
     return _raised.pop(threading.get_ident(), ("a command", "?", "?", "?", "", 0.0))
 
 
-def _set_async_exc(thread: int, exc: type[BaseException] | None) -> int:
-    obj = ctypes.py_object() if exc is None else ctypes.py_object(exc)
-    return int(ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread), obj))
-
-
 class _RunQueueWait:
     """How long a thread has waited for a CPU, runnable but not running (Linux's schedstat).
 

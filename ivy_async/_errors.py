@@ -7,6 +7,8 @@ the value at fault, built once at construction.
 
 from __future__ import annotations
 
+import threading
+
 __all__ = [
     "CommandTypeError",
     "CompositionError",
@@ -16,6 +18,7 @@ __all__ = [
     "IvyValueError",
     "RequirementError",
     "SchedulerNotRunningError",
+    "StallError",
 ]
 
 
@@ -69,3 +72,63 @@ class HookTimeoutError(IvyError, TimeoutError):
             f"{hook} of {command!r} did not return within {bound:g} s and was abandoned; "
             "its requirements were released anyway"
         )
+
+
+class StallError(IvyError, TimeoutError):
+    """Raised inside a command's code that held the event loop past the stall threshold.
+
+    Only with ``Scheduler(stall_action="fail")``: the stall watchdog raises it in the loop thread,
+    in the line the command was executing, so the command ends with ``end(ERROR)`` (FAILED, with
+    this as ``run.exception``) while every other command carries on. A hook that stalls is cut
+    short the same way and reported; its run ends or suspends as already decided.
+
+    >>> run.exception                                   # doctest: +SKIP
+    StallError("'spin up' (body) held the event loop for 104 ms at shooter.py:41 in spin_up() ...")
+
+    ``command``, ``what`` (body, start, step or the hook), ``where`` (``file:line``),
+    ``function``, ``via`` (the body or hook that called it, if another function) and ``held``
+    (seconds, when the watchdog raised) say which stall it was.
+    """
+
+    def __init__(
+        self,
+        command: str | None = None,
+        what: str = "",
+        where: str = "",
+        function: str = "",
+        via: str = "",
+        held: float = 0.0,
+    ) -> None:
+        if command is None:
+            # CPython raises an asynchronous exception by calling its class with no arguments,
+            # in the thread it lands in: the watchdog left the details there for it to take.
+            command, what, where, function, via, held = _claim_stall_details()
+        self.command = command
+        self.what = what
+        self.where = where
+        self.function = function
+        self.via = via
+        self.held = held
+        called = f" (from {via})" if via else ""
+        super().__init__(
+            f"{command!r} ({what}) held the event loop for {held * 1e3:.0f} ms at {where} "
+            f"in {function}(){called}; the stall watchdog raised this there (stall_action='fail')"
+        )
+
+
+# The details of the StallError the watchdog is about to raise, by the thread it lands in.
+_stall_details: dict[int, tuple[str, str, str, str, str, float]] = {}
+
+
+def leave_stall_details(thread: int, details: tuple[str, str, str, str, str, float]) -> None:
+    """The watchdog: ``thread`` is about to get a StallError; these are what it says."""
+    _stall_details[thread] = details
+
+
+def withdraw_stall_details(thread: int) -> None:
+    """The watchdog: it will not raise in ``thread`` after all."""
+    _stall_details.pop(thread, None)
+
+
+def _claim_stall_details() -> tuple[str, str, str, str, str, float]:
+    return _stall_details.pop(threading.get_ident(), ("a command", "?", "?", "?", "", 0.0))

@@ -36,7 +36,7 @@ from collections import deque
 from collections.abc import Awaitable, Callable, Hashable
 from time import perf_counter
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import anyio
 import anyio.abc
@@ -78,6 +78,7 @@ from ._run import Run
 from ._sigint import guard_trio_sigint
 from ._snapshot import SchedulerStatistics, Snapshot, TickStatistics, take_snapshot
 from ._validate import check_seconds, user_location
+from ._watchdog import UNWATCHED, Watchdog, check_stall_options
 
 __all__ = ["Scheduler", "current_scheduler"]  # the latter re-exported from _current
 
@@ -103,6 +104,16 @@ class Scheduler:
     a robot loop you already have. With ``clock=VirtualClock()`` the periodic loop advances virtual
     time and never sleeps. ``hook_timeout`` bounds every async hook; ``propagate_failures=True``
     re-raises the first command failure from the next ``tick()``/``settle()`` (for tests).
+
+    A stall watchdog names any slice or hook that holds the event loop longer than
+    ``stall_threshold`` seconds (``"auto"``: two periods, or 0.1 s when ticked by hand; ``None``
+    turns it off), while it does: a WARNING on the ``ivy_async`` logger and a ``Stalled`` event.
+    ``stall_action="fail"`` also raises :class:`StallError` inside the stalled command's code, so
+    it fails (``end(ERROR)``) and the others carry on:
+
+    >>> async with Scheduler(period=0.02, stall_action="fail") as sched:   # doctest: +SKIP
+    ...     run = sched.schedule(spin_forever)        # `while True:` with no await
+    ...     await run.wait()                          # FAILED after 40 ms; the robot lives on
     """
 
     def __init__(
@@ -112,6 +123,8 @@ class Scheduler:
         clock: Clock | None = None,
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
+        stall_threshold: float | Literal["auto"] | None = "auto",
+        stall_action: Literal["report", "fail"] = "report",
     ) -> None:
         if period is not None:
             if isinstance(period, bool) or not isinstance(period, (int, float)):
@@ -174,6 +187,13 @@ class Scheduler:
         self._last_time = 0.0
         self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
         self._unguard_sigint: Callable[[], None] | None = None
+        # The stall watchdog (None when off): its slice record is written where slices begin and
+        # end (the driver, _go, _step_programs, hooks, the tick's own user code).
+        stall, fail = check_stall_options(stall_threshold, stall_action, period, "Scheduler")
+        self._watch = None if stall is None else Watchdog(self, stall, fail)
+        self._record = UNWATCHED if self._watch is None else self._watch  # for the rarer sites
+        if stall is not None:
+            self._slow_threshold = min(self._slow_threshold, stall)  # a stall is a slow slice
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -193,6 +213,8 @@ class Scheduler:
         opened(self)
         self._token = scheduler_var.set(self)
         self._tg.start_soon(self._reactor, name="ivy_async reactor")
+        if self._watch is not None:
+            self._watch.start()
         if self._period is not None:
             self._loop_scope = anyio.CancelScope()
             self._tg.start_soon(self._periodic, name="ivy_async periodic loop")
@@ -211,6 +233,9 @@ class Scheduler:
                 await self._shutdown()
         finally:
             self._open = False
+            if self._watch is not None:
+                self._watch.stop()
+                self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
             self._tg.cancel_scope.cancel()
@@ -295,6 +320,11 @@ class Scheduler:
     def period(self) -> float | None:
         """The periodic loop's period in seconds, or None for manual ticking."""
         return self._period
+
+    @property
+    def stall_threshold(self) -> float | None:
+        """Seconds a slice or hook may hold the event loop before it is reported; None: off."""
+        return None if self._watch is None else self._watch.threshold
 
     def schedule(self, cmd: Command) -> Run:
         """Ask for ``cmd`` to run; the arbiter decides at once and the returned run says what.
@@ -535,24 +565,33 @@ class Scheduler:
         tick_time = self.time
         started = perf_counter()
         self._slowest.clear()
+        record = self._record
         try:
-            for hook in self._pre_tick:  # steps 1-2: bindings, defaults
-                try:
-                    hook()
-                except BaseException as exc:
-                    if isinstance(exc, (Exception, self._cancelled_exc)):
-                        raise
-                    self._abort(exc)
+            held = record.enter("bindings", None)
+            try:
+                for hook in self._pre_tick:  # steps 1-2: bindings, defaults
+                    try:
+                        hook()
+                    except BaseException as exc:
+                        if isinstance(exc, (Exception, self._cancelled_exc)):
+                            raise
+                        self._abort(exc)
+            finally:
+                record.leave(held)
             self._serve_freed()
             yielded = await self._quiet()  # start segments of runs started so far
             self._in_step = True
             try:
                 now = self.time
                 due: list[Run] = []
-                # One count at a time: each release has already marked its strands counted.
-                self._busy += self._gate.release()
-                self._busy += self._timers.release_due(now, due)
-                self._busy += self._timers.poll_predicates()
+                held = record.enter("wait_until predicates", None)
+                try:
+                    # One count at a time: each release has already marked its strands counted.
+                    self._busy += self._gate.release()
+                    self._busy += self._timers.release_due(now, due)
+                    self._busy += self._timers.poll_predicates()
+                finally:
+                    record.leave(held)
                 self._step_programs(due)
                 yielded = await self._quiet() or yielded
             finally:
@@ -637,6 +676,8 @@ class Scheduler:
             self.events.emit(event)
 
     def _note_slow_slice(self, run: Run, elapsed: float) -> None:
+        if self._watch is not None and self._watch._pending:
+            self._watch.flush()  # the stall watchdog reported this slice while it ran
         slowest = self._slowest
         slowest.append((elapsed, run.command.name))
         if len(slowest) > 3:
@@ -648,17 +689,24 @@ class Scheduler:
         active = self._step_active
         batch = list(active)
         batch.extend(due)
+        watch = self._watch
         for run in batch:
             if run.state is not RunState.RUNNING or run._paused:
                 continue
             program = run._activation.program  # type: ignore[union-attr]
             started = perf_counter()
+            if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
+                watch.since = started
+                watch.what = "step"
+                watch.who = run
             try:
                 result = program.step()  # type: ignore[union-attr]
             except BaseException as exc:
                 self._raised(run, exc)
                 continue
             finally:
+                if watch is not None:
+                    watch.who = watch.what = None
                 elapsed = perf_counter() - started
                 if elapsed > self._slow_threshold:
                     self._note_slow_slice(run, elapsed)
@@ -975,11 +1023,14 @@ class Scheduler:
         run._paused = False  # suspended before it began: nothing to hold, it simply begins now
         if run._task_spawned:
             return  # its task has not run yet: it begins when it does, now that it may
+        held = self._record.enter(run, "start")  # a lazy command's factory runs here
         try:
             activation = run.command._activate(run)
         except BaseException as exc:
             self._raised(run, exc)
             return
+        finally:
+            self._record.leave(held)
         run._activation = activation
         if self.events:
             self.events.emit(Started(self.time, run))
@@ -996,12 +1047,14 @@ class Scheduler:
         assert program is not None
         run._begun = True
         started = perf_counter()
+        held = self._record.enter(run, "start")
         try:
             result = program.start()
         except BaseException as exc:
             self._raised(run, exc)
             return
         finally:
+            self._record.leave(held)
             elapsed = perf_counter() - started
             if elapsed > self._slow_threshold:
                 self._note_slow_slice(run, elapsed)
@@ -1149,6 +1202,7 @@ class Scheduler:
         for label, fn, args in calls:
             if label in _PASSING and not run.state.live:
                 continue
+            held = self._record.enter(run, label)
             try:
                 result = fn(*args)
             except BaseException as exc:
@@ -1158,6 +1212,8 @@ class Scheduler:
                 if not isinstance(exc, Exception):
                     self._abort(exc)
                 continue
+            finally:
+                self._record.leave(held)
             if inspect.isawaitable(result):
                 pending.append((label, result))
         return pending
@@ -1240,7 +1296,7 @@ class Scheduler:
         try:
             with anyio.move_on_after(self._hook_timeout) as scope:
                 try:
-                    await awaitable
+                    await self._record.watched(run, label, awaitable)
                 except self._cancelled_exc:
                     raise
                 except BaseException as exc:

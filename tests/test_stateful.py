@@ -1369,6 +1369,10 @@ class World:
             self.fail(f"{where}: scheduler has {live} live runs, the model {len(live_cmds)}")
         if stats.owed != 0:
             self.fail(f"{where}: scheduler owes {stats.owed} after settle()")
+        watch = sched._watch  # on by default; every slice and hook it was told of has ended
+        if watch is None or watch.who is not None or watch.what is not None:
+            record = None if watch is None else (watch.who, watch.what)
+            self.fail(f"{where}: the stall watchdog's record is {record!r} at rest")
 
     async def probe(self, where: str) -> None:
         """A fresh command on a fresh requirement must still run: the scheduler survived."""

@@ -52,7 +52,7 @@ class Arbiter:
         self._by_requirement: dict[Hashable, dict[Run, None]] = {}
         self._arrivals = 0
 
-    # -- the decision table (SPEC §4) ---------------------------------------------------------
+    # -- the decision table -------------------------------------------------------------------
 
     def holders(self, requirements: Iterable[Hashable]) -> list[Run]:
         found: dict[Run, None] = {}
@@ -136,7 +136,7 @@ class Arbiter:
         owner = self.owner
         return all(req not in owner for req in run._requires)
 
-    # -- the waiting line (SPEC §5) -----------------------------------------------------------
+    # -- the waiting line ---------------------------------------------------------------------
 
     def enqueue(self, run: Run) -> None:
         self._arrivals += 1

@@ -1,4 +1,4 @@
-"""Bindings and default commands: steps 1 and 2 of every tick (SPEC §8, §12).
+"""Bindings and default commands: steps 1 and 2 of every tick.
 
 What it is for
 --------------
@@ -11,7 +11,7 @@ Prior art and the choices made
 Ivy (Java) keeps one static list of bindings and polls each one's supplier every loop, firing
 actions it stores in hash sets (so two commands on one edge fire in no particular order).
 commands2 builds a new event-loop callback per ``onTrue``. Here each scheduler has one
-:class:`Wiring` with an ordered list of bindings; every action a binding has is one entry in
+`Wiring` with an ordered list of bindings; every action a binding has is one entry in
 one ordered list, so several commands on one edge are scheduled in the order they were bound.
 
 Invariants (true between any two lines of user code)
@@ -67,8 +67,9 @@ class _Action:
 class Binding:
     """A condition polled at the start of every tick, and what to do on its edges.
 
-    Made by :meth:`Scheduler.bind` (or :meth:`Context.bind` for one that lives as long as a
-    command). Every action method returns the binding, so they chain::
+    Made by [`Scheduler.bind`][ivy_async.Scheduler.bind] (or
+    [`Context.bind`][ivy_async.Context.bind] for one that lives as long as a command). Every action
+    method returns the binding, so they chain:
 
         sched.bind(gamepad.a).rise(raise_arm).fall(lower_arm)
         sched.bind(gamepad.right_bumper).rise_to_fall(intake)      # intake while held
@@ -130,7 +131,8 @@ class Binding:
 
     @property
     def removed(self) -> bool:
-        """True once :meth:`remove` was called (or its command's run ended, for ``ctx.bind``)."""
+        """True once [`remove`][ivy_async.Binding.remove] was called (or its command's run ended,
+        for ``ctx.bind``)."""
         return self._removed
 
     def __repr__(self) -> str:
@@ -407,7 +409,7 @@ class _Debounced(Binding):
 class Wiring:
     """One scheduler's bindings (in registration order) and default commands.
 
-    Its :meth:`pre_tick` is the scheduler's steps 1 and 2: poll every binding, then schedule
+    Its `pre_tick` is the scheduler's steps 1 and 2: poll every binding, then schedule
     the default of every requirement that nobody holds and no waiter wants.
     """
 

@@ -1,8 +1,9 @@
 """Clocks: where the scheduler reads time, and how its periodic loop waits.
 
 Everything that measures time in ivy_async (``ctx.sleep``, ``wait``, ``with_timeout``, the periodic
-loop) reads one clock, the scheduler's. The default :class:`MonotonicClock` is wall time;
-:class:`VirtualClock` only moves when told to, which makes every timing test deterministic.
+loop) reads one clock, the scheduler's. The default [`MonotonicClock`][ivy_async.MonotonicClock] is
+wall time; [`VirtualClock`][ivy_async.testing.VirtualClock] only moves when told to, which makes
+every timing test deterministic.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """Wall time from :func:`time.monotonic`; the periodic loop really sleeps."""
+    """Wall time from `time.monotonic`; the periodic loop really sleeps."""
 
     def now(self) -> float:
         return time.monotonic()
@@ -46,7 +47,7 @@ class MonotonicClock:
 
 
 class VirtualClock:
-    """A clock whose time moves only by :meth:`advance`.
+    """A clock whose time moves only by [`advance`][ivy_async.testing.VirtualClock.advance].
 
     With ``Scheduler(clock=VirtualClock(), period=p)`` the scheduler's own loop advances it by
     ``p`` per tick and never sleeps in real time, so a two-minute match replays in milliseconds.

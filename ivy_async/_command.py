@@ -1,16 +1,16 @@
 """The immutable command description, ``@command``, the Ivy-style builder and the class API.
 
-A :class:`Command` describes *what* to do; a :class:`~ivy_async.Run` is one execution of it. A
-command holds no per-run state: each run gets a fresh :class:`Activation` (a fresh coroutine, a
+A [`Command`][ivy_async.Command] describes *what* to do; a [`Run`][ivy_async.Run] is one execution
+of it. A command holds no per-run state: each run gets a fresh `Activation` (a fresh coroutine, a
 fresh step program, or, for the class API, a shallow copy of the command object), so the same
 command can be scheduled, composed twice and run again without one run leaking into another.
 
 A command executes in one of two ways:
 
-- a **body**: ``async def body(ctx)``, driven as a task by :mod:`ivy_async._driver`;
-- a **step program** (:class:`StepProgram`): plain functions called inside the tick with no task of
-  their own. Built commands (``start/execute/done``) and the synchronous utilities use it; it is
-  the fast path, and it has every guarantee a body has.
+- a **body**: ``async def body(ctx)``, driven as a task by `ivy_async._driver`;
+- a **step program** ([`StepProgram`][ivy_async.StepProgram]): plain functions called inside the
+  tick with no task of their own. Built commands (``start/execute/done``) and the synchronous
+  utilities use it; it is the fast path, and it has every guarantee a body has.
 """
 
 from __future__ import annotations
@@ -58,11 +58,11 @@ tick, a ``float`` step again at the first tick at which the scheduler time reach
 class StepProgram(Protocol):
     """A per-run state machine run inside the tick, with no task of its own.
 
-    The scheduler calls :meth:`start` in the start segment, then :meth:`step` at each tick the
+    The scheduler calls `start` in the start segment, then `step` at each tick the
     program asked for, until one of them returns ``True``. The command's own ``on_end`` and
-    ``on_resume`` are called by the scheduler; :meth:`suspend`, :meth:`resume` and :meth:`stop`
+    ``on_resume`` are called by the scheduler; `suspend`, `resume` and `stop`
     are for programs that run children of their own (compositions) and must pass the news on.
-    :meth:`stop` may return an awaitable (a child's async end hook), which the scheduler awaits
+    `stop` may return an awaitable (a child's async end hook), which the scheduler awaits
     before the handover, as it does an async ``on_end``.
     """
 
@@ -140,7 +140,7 @@ class Command:
     """An immutable description of something the robot does.
 
     ``body`` is ``async def body(ctx: Context) -> None``; it runs until it returns, awaiting
-    ``ctx.tick()``, ``ctx.sleep()`` or ``ctx.wait_until()`` between slices of work::
+    ``ctx.tick()``, ``ctx.sleep()`` or ``ctx.wait_until()`` between slices of work:
 
         async def raise_arm(ctx: Context) -> None:
             arm.power = 1.0
@@ -256,7 +256,8 @@ class Command:
 
     @property
     def name(self) -> str:
-        """A readable name for logs and traces (automatic unless set with :meth:`named`)."""
+        """A readable name for logs and traces (automatic unless set with
+        [`named`][ivy_async.Command.named])."""
         return self._name
 
     @property
@@ -286,7 +287,7 @@ class Command:
 
     @property
     def on_end(self) -> EndHook | None:
-        """The end hook (``set_end``), called with the :class:`EndCondition`."""
+        """The end hook (``set_end``), called with the [`EndCondition`][ivy_async.EndCondition]."""
         return self._on_end
 
     @property
@@ -302,7 +303,7 @@ class Command:
     def __repr__(self) -> str:
         return f"<Command {self._name!r} priority={self._priority}>"
 
-    # -- decorators: compositions with this command (SPEC §11) ----------------------------------
+    # -- decorators: compositions with this command ---------------------------------------------
 
     def then(self, *commands: Command) -> Command:
         """``sequential(self, *commands)``: this, then each of ``commands`` in turn."""
@@ -465,17 +466,19 @@ class Command:
         """``sched.schedule(self)`` on the current scheduler (Ivy's ``command.schedule()``).
 
         The current scheduler is the one whose ``async with`` block (or command body) this code
-        runs in, else the open :class:`ivy_async.sync.SyncScheduler` of this thread; without one,
-        :class:`SchedulerNotRunningError`.
+        runs in, else the open [`ivy_async.sync.SyncScheduler`][ivy_async.sync.SyncScheduler] of
+        this thread; without one, [`SchedulerNotRunningError`][ivy_async.SchedulerNotRunningError].
         """
         return current_target("schedule").schedule(self)
 
     def cancel(self) -> None:
-        """``sched.cancel(self)`` on the current scheduler (see :meth:`schedule`)."""
+        """``sched.cancel(self)`` on the current scheduler (see
+        [`schedule`][ivy_async.Command.schedule])."""
         current_target("cancel").cancel(self)
 
     def is_scheduled(self) -> bool:
-        """``sched.is_scheduled(self)`` on the current scheduler (see :meth:`schedule`)."""
+        """``sched.is_scheduled(self)`` on the current scheduler (see
+        [`schedule`][ivy_async.Command.schedule])."""
         return current_target("is_scheduled").is_scheduled(self)
 
     # -- per run ---------------------------------------------------------------------------------
@@ -675,7 +678,7 @@ def command(
     on_end: EndHook | None = None,
     on_resume: ResumeHook | None = None,
 ) -> Any:
-    """Turn ``async def f(ctx)`` into a :class:`Command`, bare or with options.
+    """Turn ``async def f(ctx)`` into a [`Command`][ivy_async.Command], bare or with options.
 
     >>> @command(requires=("drivetrain",), priority=-1,
     ...          interrupted=InterruptedBehavior.SUSPEND)

@@ -14,12 +14,12 @@ Each composition has two implementations, chosen at construction:
   synchronous utilities, other such compositions), the composition is itself a step program: no
   task, stepped inline in the tick; a waiting child's deadline becomes the composition's own, so
   a ``sequential(wait(2), ...)`` costs nothing per tick while it waits;
-  (:mod:`ivy_async._steps`);
+  (`ivy_async._steps`);
 - otherwise it is a coroutine body: ``sequential``, ``repeat`` and ``loop`` run their children one
   after another in the composition's own strand (as ``ctx.run`` does); ``parallel``, ``race`` and
-  ``deadline`` run each child in a strand of its own (:mod:`ivy_async._concurrent`).
+  ``deadline`` run each child in a strand of its own (`ivy_async._concurrent`).
 
-Both follow the same rules (SPEC §10): a hand-off costs no tick; children start in argument
+Both follow the same rules: a hand-off costs no tick; children start in argument
 order; no child starts while the composition is suspended (it starts at the first tick after the
 resumption); in one tick every due child runs before the outcome is decided; a failing child
 ends its siblings INTERRUPTED and the composition fails with that child's own exception.
@@ -152,7 +152,8 @@ def sequential(*commands: Command) -> Command:
 def parallel(*commands: Command) -> Command:
     """Run ``commands`` at the same time; finish when all of them have finished.
 
-    Named ``(a & b)``. Children may not share a requirement (:class:`CompositionError`).
+    Named ``(a & b)``. Children may not share a requirement
+    ([`CompositionError`][ivy_async.CompositionError]).
     """
     children = _children("parallel", commands)
     _check_disjoint("parallel", children)
@@ -163,7 +164,8 @@ def parallel(*commands: Command) -> Command:
 def race(*commands: Command) -> Command:
     """Run ``commands`` at the same time; finish when the first one finishes, ending the rest.
 
-    Named ``(a | b)``. Children may not share a requirement (:class:`CompositionError`).
+    Named ``(a | b)``. Children may not share a requirement
+    ([`CompositionError`][ivy_async.CompositionError]).
     """
     children = _children("race", commands)
     _check_disjoint("race", children)

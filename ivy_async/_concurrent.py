@@ -3,10 +3,10 @@
 What this is for
 ----------------
 A composition whose children are all step programs is itself a step program (see
-:mod:`ivy_async._compose`). As soon as one child is a coroutine, the children must run
+`ivy_async._compose`). As soon as one child is a coroutine, the children must run
 concurrently *inside one run*: one set of requirements, one suspension, one end. The driver
-supports several :class:`~ivy_async._driver.Strand` objects per run, so each child gets a strand
-and a task of its own, driven by :func:`~ivy_async._driver.drive` like any body (so a suspended
+supports several `Strand` objects per run, so each child gets a strand
+and a task of its own, driven by `drive` like any body (so a suspended
 child executes no code at all), with a cancel scope per child so that a race can end its losers.
 The composition's own strand, the *root*, coordinates: it starts the children, decides the
 outcome, ends the losers and waits for them.
@@ -112,7 +112,7 @@ def _watch(awaitable: Awaitable[Any], strand: _ChildStrand) -> Generator[Any, An
 
 
 class Group:
-    """One run of a ``parallel``/``race``/``deadline`` body; :meth:`run` is awaited by the root."""
+    """One run of a ``parallel``/``race``/``deadline`` body; `run` is awaited by the root."""
 
     __slots__ = (
         "children",

@@ -101,7 +101,7 @@ class Context:
 
     @property
     def run_handle(self) -> Run:
-        """This run's :class:`~ivy_async.Run`."""
+        """This run's [`Run`][ivy_async.Run]."""
         return self._run
 
     @property
@@ -159,7 +159,8 @@ class Context:
         return await run_inline(self, cmd)
 
     def bind(self, pred: Callable[[], object]) -> Binding:
-        """A binding that lives as long as this run (see :meth:`Scheduler.bind`).
+        """A binding that lives as long as this run (see
+        [`Scheduler.bind`][ivy_async.Scheduler.bind]).
 
         It acts only while this run is RUNNING (not while it is suspended) and is removed when
         the run ends, cancelling what its while-held actions started.

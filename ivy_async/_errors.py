@@ -1,8 +1,8 @@
 """The error hierarchy.
 
-Every error ivy_async raises for misuse derives from :class:`IvyError` *and* from the stdlib error
-it means, so ``except ValueError`` keeps working. Messages name the command, the requirement and
-the value at fault, built once at construction.
+Every error ivy_async raises for misuse derives from [`IvyError`][ivy_async.IvyError] *and* from the
+stdlib error it means, so ``except ValueError`` keeps working. Messages name the command, the
+requirement and the value at fault, built once at construction.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ class IvyTypeError(IvyError, TypeError):
 
 
 class CommandTypeError(IvyTypeError):
-    """Something that is not a :class:`~ivy_async.Command` was given where a command is needed."""
+    """Something that is not a [`Command`][ivy_async.Command] was given where a command is
+    needed."""
 
     def __init__(self, value: object, where: str, call_hint: str = "") -> None:
         self.value = value

@@ -7,9 +7,9 @@ listen, and neither can stall or break the scheduler:
 - **Callbacks** (``sched.events.subscribe(fn)``) are called synchronously, in order, from inside
   the scheduler's decision, so they see every event at the instant it happens. They must be
   quick and must only *observe*: ``schedule``, ``cancel`` and ``cancel_all`` called from a
-  callback would act in the middle of another decision, so they raise :class:`IvyError` there
-  (react from a stream instead). A callback that raises is reported once through ``logging``
-  and unsubscribed.
+  callback would act in the middle of another decision, so they raise
+  [`IvyError`][ivy_async.IvyError] there (react from a stream instead). A callback that raises is
+  reported once through ``logging`` and unsubscribed.
 - **Streams** (``async with sched.events.stream() as events: async for e in events``) buffer
   events in a bounded anyio memory stream. A consumer that falls behind loses the events that do
   not fit (counted in ``stream.dropped``, warned about once) instead of slowing the robot loop.
@@ -161,7 +161,8 @@ class Ended(Event):
 
 @dataclass(frozen=True)
 class Failed(Event):
-    """The run's body or lifecycle raised ``exception``; an :class:`Ended` (FAILED) follows.
+    """The run's body or lifecycle raised ``exception``; an [`Ended`][ivy_async.events.Ended]
+    (FAILED) follows.
 
     ``where`` is the ``file:line`` that scheduled the run; ``origin`` is where its command was
     created or composed.
@@ -256,7 +257,7 @@ class Stalled(Event):
     name the user code it was executing (``via``: the body or hook that called it, when that is
     another function, else ""), ``held`` how long it had held the loop by then
     (seconds), ``threshold`` the threshold; ``failed`` is true when a
-    :class:`~ivy_async.StallError` was raised inside it (``stall_action="fail"``).
+    [`StallError`][ivy_async.StallError] was raised inside it (``stall_action="fail"``).
 
     >>> sched.events.subscribe(print, Stalled)                          # doctest: +SKIP
     spin up (body) stalled: held the event loop for 41 ms at shooter.py:41 in spin_up()
@@ -352,7 +353,7 @@ class EventBus:
         """An async iterator over the events from now on (or only those of ``kinds``).
 
         At most ``max_buffer`` events wait for the consumer; beyond that new events are dropped
-        and counted (``stream.dropped``), so a slow consumer never stalls the scheduler::
+        and counted (``stream.dropped``), so a slow consumer never stalls the scheduler:
 
             async with sched.events.stream(Suspended, Resumed) as events:
                 async for event in events:
@@ -431,9 +432,11 @@ def _check_kinds(kinds: Iterable[object], where: str) -> tuple[type[Event], ...]
 
 
 class EventStream:
-    """Events as an async iterator, through a bounded buffer; made by :meth:`EventBus.stream`.
+    """Events as an async iterator, through a bounded buffer; made by
+    [`EventBus.stream`][ivy_async.events.EventBus.stream].
 
-    Use it as an async context manager (or call :meth:`aclose`) so it stops listening.
+    Use it as an async context manager (or call [`aclose`][ivy_async.events.EventStream.aclose]) so
+    it stops listening.
     """
 
     __slots__ = ("_bus", "_kinds", "_receive", "_send", "_warned", "dropped", "max_buffer")

@@ -1,6 +1,7 @@
-"""The engine under :mod:`ivy_async.nt`: keeps a *sink* (NetworkTables, a data log) in step.
+"""The engine under [`ivy_async.nt`][ivy_async.nt]: keeps a *sink* (NetworkTables, a data log) in
+step.
 
-A :class:`Mirror` turns the scheduler's snapshot into flat typed keys (``runs/lift/state``...),
+A `Mirror` turns the scheduler's snapshot into flat typed keys (``runs/lift/state``...),
 remembers the last value written under each, and hands a sink only what changed, plus every
 event as one line. It knows nothing of ntcore, so the ``nt`` extra is needed only by the sinks.
 
@@ -173,7 +174,7 @@ class Mirror:
 
     @property
     def closed(self) -> bool:
-        """True once the handle has stopped (by :meth:`close` or with the scheduler)."""
+        """True once the handle has stopped (by `close` or with the scheduler)."""
         return self._closed
 
     def close(self) -> None:

@@ -11,7 +11,7 @@ before or after its release.
 How a strand waits, per backend
 -------------------------------
 The waits here are generators a driver runs with ``yield from`` inside the strand's own task (a
-body's ``await ctx.tick()`` only yields :data:`TICK` up to its driver, which parks it here). The
+body's ``await ctx.tick()`` only yields `TICK` up to its driver, which parks it here). The
 backend is detected once per gate (``sniffio``), on the first wait:
 
 - **asyncio**: every strand parked at the gate awaits one shared plain future per tick generation,
@@ -30,7 +30,7 @@ backend is detected once per gate (``sniffio``), on the first wait:
 Invariants
 ----------
 - A strand parked at the gate in generation ``g`` has ``park_gen == g`` and is on the gate's list
-  until :meth:`TickGate.release` ends ``g``; it is then released exactly once. A strand that
+  until `TickGate.release` ends ``g``; it is then released exactly once. A strand that
   leaves before (cancelled) is *withdrawn* (``park_gen == _WITHDRAWN``) and is never released;
   it may park again in the same generation.
 - ``release`` returns the number of strands it released, and each of them is *counted* from its
@@ -107,13 +107,13 @@ _WITHDRAWN = -2  # ... of one that left the gate unreleased (it was cancelled)
 
 
 class TickGate:
-    """All strands waiting for the next tick, released together by :meth:`release`.
+    """All strands waiting for the next tick, released together by `release`.
 
-    A strand parks for the current *generation* (``park_gen``); :meth:`release` ends it, marking
+    A strand parks for the current *generation* (``park_gen``); `release` ends it, marking
     each strand still parked in it released and counted. Others rely on a released strand being
     counted at once (it owes the tick a slice), before it has even woken.
 
-    :func:`~ivy_async._driver.drive` inlines the asyncio branch of :meth:`wait`: keep them alike.
+    `drive` inlines the asyncio branch of `wait`: keep them alike.
     """
 
     __slots__ = ("_event", "_future", "_gen", "_kind", "_own", "_parked", "_reschedule")
@@ -146,7 +146,7 @@ class TickGate:
 
     @types.coroutine
     def wait(self, strand: Strand) -> Generator[Any, Any, None]:
-        """Park ``strand`` until the next :meth:`release` (``await`` it or ``yield from`` it)."""
+        """Park ``strand`` until the next `release` (``await`` it or ``yield from`` it)."""
         kind = self._kind or self.bind()
         gen = self._gen
         strand.park_gen = gen
@@ -193,7 +193,7 @@ class TickGate:
         Cancelling a task cancels the future it awaits: here the one every parked strand awaits,
         so every parked task receives a ``CancelledError``. Only the task that is really being
         cancelled (``Task.cancelling()``) takes it; the others swallow it and park again, on a
-        future of their own (:meth:`own_future`). No body code runs for them, and it happens only
+        future of their own (`own_future`). No body code runs for them, and it happens only
         when a parked strand is cancelled.
         """
         if not (isinstance(exc, asyncio.CancelledError) and future.cancelled()):

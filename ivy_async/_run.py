@@ -55,7 +55,8 @@ class Frames(list["Activation"]):
 
 
 class Run:
-    """One run of a :class:`~ivy_async.Command`, returned by :meth:`Scheduler.schedule`.
+    """One run of a [`Command`][ivy_async.Command], returned by
+    [`Scheduler.schedule`][ivy_async.Scheduler.schedule].
 
     >>> run = sched.schedule(raise_arm)        # doctest: +SKIP
     >>> run.state                              # doctest: +SKIP
@@ -101,7 +102,7 @@ class Run:
         self.command = command
         """The command this run executes."""
         self.state = RunState.QUEUED
-        """Where the run is in its life (see :class:`RunState`)."""
+        """Where the run is in its life (see [`RunState`][ivy_async.RunState])."""
         self.exception: BaseException | None = None
         """The error of a FAILED run, else None."""
         self.blocked_by: Run | None = None
@@ -161,7 +162,7 @@ class Run:
     async def wait(self) -> RunState:
         """Wait until the run has ended (its end hook returned) and return its terminal state.
 
-        Never raises for the command's own failure: look at :attr:`exception`.
+        Never raises for the command's own failure: look at [`exception`][ivy_async.Run.exception].
         """
         if not self._finalized:
             if self._done_event is None:

@@ -3,12 +3,12 @@
 How the pieces fit
 ------------------
 Decisions are synchronous and never run user code: ``schedule``, ``cancel`` and the end of a run
-change states and ownership at once (the :mod:`arbiter <ivy_async._arbiter>` decides) and put the
+change states and ownership at once (the `arbiter` decides) and put the
 work that follows on a FIFO of *jobs*: begin a run, deliver suspension or end hooks, resume. One
 reactor task drains the jobs, so a ``schedule`` called from a hook, a body or a binding is just
 another decision followed by more jobs: re-entrancy never recurses.
 
-Coroutine bodies run in tasks of their own, driven by :func:`~ivy_async._driver.drive`. Step
+Coroutine bodies run in tasks of their own, driven by `drive`. Step
 programs (built commands, the synchronous utilities) have no task: the tick calls them inline.
 
 Invariants (true between any two lines of user code)
@@ -108,8 +108,8 @@ class Scheduler:
     A stall watchdog names any slice or hook that holds the event loop longer than
     ``stall_threshold`` seconds (``"auto"``: two periods, or 0.1 s when ticked by hand; ``None``
     turns it off), while it does: a WARNING on the ``ivy_async`` logger and a ``Stalled`` event.
-    ``stall_action="fail"`` also raises :class:`StallError` inside the stalled command's code, so
-    it fails (``end(ERROR)``) and the others carry on:
+    ``stall_action="fail"`` also raises [`StallError`][ivy_async.StallError] inside the stalled
+    command's code, so it fails (``end(ERROR)``) and the others carry on:
 
     >>> async with Scheduler(period=0.02, stall_action="fail") as sched:   # doctest: +SKIP
     ...     run = sched.schedule(spin_forever)        # `while True:` with no await
@@ -416,7 +416,8 @@ class Scheduler:
         return self._arbiter.owner.get(requirement)
 
     def bind(self, pred: Callable[[], object]) -> Binding:
-        """Poll ``pred`` at the start of every tick and act on its edges (see :class:`Binding`).
+        """Poll ``pred`` at the start of every tick and act on its edges (see
+        [`Binding`][ivy_async.Binding]).
 
         >>> sched.bind(gamepad.a).rise(raise_arm)            # doctest: +SKIP
         """
@@ -530,7 +531,7 @@ class Scheduler:
         self._raise_failure()
 
     async def tick(self) -> None:
-        """One tick (SPEC §8): bindings, defaults, release parked runs, wait for their slices."""
+        """One tick: bindings, defaults, release parked runs, wait for their slices."""
         self._check_open("tick")
         if self._period is not None:
             raise IvyError(

@@ -4,8 +4,8 @@ Python raises ``KeyboardInterrupt`` wherever the main thread happens to be. In c
 is right (it stops a stuck body). Inside the scheduler's bookkeeping it is not: raised between two
 updates of a count (``TickGate.release`` marking a strand owed before the tick adds it to the
 busy count, say), it leaves that count wrong, and the shutdown waits for it forever with every
-end hook already called. :class:`~ivy_async.sync.SyncScheduler` has its own handler for this; on
-trio, :func:`guard_trio_sigint` wraps trio's.
+end hook already called. [`SyncScheduler`][ivy_async.sync.SyncScheduler] has its own handler for
+this; on trio, `guard_trio_sigint` wraps trio's.
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ class RunSnapshot:
     state: RunState
     priority: int
     requires: tuple[str, ...]
-    """Its requirements, by label (see :func:`~ivy_async._events.requirement_label`), sorted."""
+    """Its requirements, by label (see `requirement_label`), sorted."""
     since: float
     """Scheduler time at which it entered ``state``."""
     time_in_state: float
@@ -69,7 +69,7 @@ class RunSnapshot:
     children: tuple[FrameSnapshot, ...] = ()
     """Its active inline children, outermost first."""
     run: Run | None = field(default=None, repr=False, compare=False)
-    """The live :class:`~ivy_async.Run` itself (for tools; it keeps changing)."""
+    """The live [`Run`][ivy_async.Run] itself (for tools; it keeps changing)."""
 
     def describe(self) -> str:
         """One line: ``"raise arm  RUNNING  p1  [arm]  2.40 s"``."""

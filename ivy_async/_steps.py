@@ -1,14 +1,14 @@
 """Step-program compositions: children run inline in the tick, with no task at all.
 
 When every child of a composition is a step program whose hooks are plain functions, the
-composition is a step program too (:func:`is_step` decides, at construction). Its children are
+composition is a step program too (`is_step` decides, at construction). Its children are
 activated as they start and are *frames* of the run while active, so the scheduler suspends and
 resumes exactly the active ones; the program ends them itself (``end(NATURALLY)`` when one
 finishes, ``end(INTERRUPTED)`` when a race is decided, ``end(ERROR)`` for one that raised).
 
-- :class:`SequenceProgram` steps its current child and starts the next one in the same step;
+- `SequenceProgram` steps its current child and starts the next one in the same step;
   a waiting child's deadline is passed up unchanged, so the run sleeps on the timer heap.
-- :class:`GroupProgram` steps every due child in argument order, then decides; its own deadline
+- `GroupProgram` steps every due child in argument order, then decides; its own deadline
   is the earliest of its children's.
 
 Neither starts a child while the run is suspended: the start waits for the first tick after the

@@ -46,7 +46,7 @@ class Subsystem:
     """A part of the robot that commands require: a name, ``periodic()`` and a default command.
 
     Subclass it, register the instance with the scheduler, and use the instance itself as the
-    requirement::
+    requirement:
 
         class Arm(Subsystem):
             def __init__(self) -> None:

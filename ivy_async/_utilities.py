@@ -178,7 +178,7 @@ def wait(seconds: float) -> Command:
 
 
 def wait_ms(ms: float) -> Command:
-    """:func:`wait`, in milliseconds: ``wait_ms(250)``."""
+    """[`wait`][ivy_async.wait], in milliseconds: ``wait_ms(250)``."""
     delay = check_seconds(ms, "wait_ms()", "ms") / 1000.0
     return Command._from_program(lambda run: _Wait(run, delay), name=f"wait_ms({ms!r})")
 
@@ -283,7 +283,8 @@ def lazy(
     """A command built by ``factory()`` when it starts (say, a path from the robot's pose then).
 
     Its declared ``requires`` and ``priority`` are claimed up front, at schedule time; the built
-    command must need no requirement beyond them (a :class:`RequirementError` fails the run).
+    command must need no requirement beyond them (a [`RequirementError`][ivy_async.RequirementError]
+    fails the run).
     """
     factory = _plain(factory, "lazy()", "factory")
     name = _named("lazy", factory)

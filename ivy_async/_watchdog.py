@@ -15,8 +15,8 @@ The loop thread keeps a tiny record on this object of what it is executing: ``wh
 label for run-less tick work, or None between slices), ``what`` (None for a body slice, else the
 part: ``start``, ``step``, a hook's label) and ``since`` (``perf_counter`` when the loop was taken).
 The driver and the tick's step loop write it inline, a few attribute stores per slice; the rarer
-sites (a step program's start, hooks, bindings, predicates) go through :meth:`Watchdog.enter` and
-:meth:`Watchdog.leave`, which nest: code run inside a slice (a child's end hook awaited in its
+sites (a step program's start, hooks, bindings, predicates) go through `Watchdog.enter` and
+`Watchdog.leave`, which nest: code run inside a slice (a child's end hook awaited in its
 parent's body) names itself for as long as it runs and then gives the record back, keeping the
 ``since`` of the outermost slice, since that is when the loop was taken.
 
@@ -24,7 +24,7 @@ The thread wakes every quarter threshold and reads the record. When it has watch
 last longer than the threshold, it takes the loop thread's current frame
 (``sys._current_frames()``), walks out to the innermost frame of user code, reads the record again
 (unchanged, or the frame may belong to a later slice), and reports: a WARNING on the ``ivy_async``
-logger at once, and a :class:`~ivy_async.events.Stalled` event that the loop thread emits as soon
+logger at once, and a [`Stalled`][ivy_async.events.Stalled] event that the loop thread emits as soon
 as it runs again (the event bus and its consumers live on the loop thread). One report per hold,
 however long it lasts.
 
@@ -37,11 +37,11 @@ report still says how long the loop was held in all.
 
 Failing a stall in place
 ------------------------
-With ``stall_action="fail"`` the watchdog then raises :class:`~ivy_async.StallError` inside the
-loop thread, in the stalled code, with CPython's ``PyThreadState_SetAsyncExc``; the code fails the
-way any raising command fails, and everyone else carries on. The exception must land in user code,
-never in ivy_async's own bookkeeping (a raise between two lines of the scheduler would break its
-invariants), and once raised it cannot be taken back (see :meth:`Watchdog._raise`). So the
+With ``stall_action="fail"`` the watchdog then raises [`StallError`][ivy_async.StallError] inside
+the loop thread, in the stalled code, with CPython's ``PyThreadState_SetAsyncExc``; the code fails
+the way any raising command fails, and everyone else carries on. The exception must land in user
+code, never in ivy_async's own bookkeeping (a raise between two lines of the scheduler would break
+its invariants), and once raised it cannot be taken back (see `Watchdog._raise`). So the
 watchdog first takes the GIL afresh, which leaves the loop thread unable to run for a switch
 interval (5 ms); then, holding a lock that closing the scheduler also takes, it checks that the
 record still names the same hold and that the innermost frame outside the standard library is
@@ -61,7 +61,7 @@ Invariants
 - Only the loop thread writes ``who``, ``what`` and ``since``; only this thread raises.
 - Between slices (at every await of the scheduler's tasks) ``who`` is None.
 - At most one report per hold (a hold is identified by its ``since``).
-- No exception is raised once :meth:`Watchdog.stop` has returned.
+- No exception is raised once `Watchdog.stop` has returned.
 """
 
 from __future__ import annotations
@@ -384,7 +384,7 @@ class Watchdog:
         return prev
 
     def leave(self, prev: tuple[Run | str | None, str | None]) -> None:
-        """The code entered last is done; ``prev`` (from :meth:`enter`) is executing again."""
+        """The code entered last is done; ``prev`` (from `enter`) is executing again."""
         self.what = prev[1]
         self.who = prev[0]
         if prev[0] is None and self._pending:

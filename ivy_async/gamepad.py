@@ -6,16 +6,21 @@
 >>> pad.a(), (pad.axis("left_y") < -0.5)()
 (True, True)
 
-A :class:`Gamepad` holds the last values the team fed it; it reads no hardware itself. Its
-buttons (``pad.a``, ``pad.button("a")``) and axis comparisons (``pad.axis("left_y") > 0.5``) are
-:class:`Predicate` objects: plain zero-argument callables that read the *current* state when
-called, so they can be handed to ``sched.bind`` once at start-up, combined with ``&``, ``|``,
-``^`` and ``~``, and used in ``ctx.wait_until``.
+A [`Gamepad`][ivy_async.gamepad.Gamepad] holds the last values the team fed it; it reads no hardware
+itself. Its buttons (``pad.a``, ``pad.button("a")``) and axis comparisons
+(``pad.axis("left_y") > 0.5``) are [`Predicate`][ivy_async.gamepad.Predicate] objects: plain
+zero-argument callables that read the *current* state when called, so they can be handed to
+``sched.bind`` once at start-up, combined with ``&``, ``|``, ``^`` and ``~``, and used in
+``ctx.wait_until``.
 
-Feeding it: call :meth:`Gamepad.update` with the values you read, or give it a *source* (a
-function that fills it in) and call :meth:`Gamepad.poll` once per loop. Two adapters are
-included, neither of which imports anything: :meth:`Gamepad.from_xbox_controller` for RobotPy's
-``wpilib.XboxController`` and :meth:`Gamepad.from_pygame_joystick` for a ``pygame`` joystick.
+Feeding it: call [`Gamepad.update`][ivy_async.gamepad.Gamepad.update] with the values you read, or
+give it a *source* (a function that fills it in) and call
+[`Gamepad.poll`][ivy_async.gamepad.Gamepad.poll] once per loop. Two adapters are included, neither
+of which imports anything:
+[`Gamepad.from_xbox_controller`][ivy_async.gamepad.Gamepad.from_xbox_controller] for RobotPy's
+``wpilib.XboxController`` and
+[`Gamepad.from_pygame_joystick`][ivy_async.gamepad.Gamepad.from_pygame_joystick] for a ``pygame``
+joystick.
 """
 
 from __future__ import annotations
@@ -102,7 +107,8 @@ def _name(fn: object) -> str:
 
 
 class Axis:
-    """One axis: call it for its value; compare it to get a :class:`Predicate`.
+    """One axis: call it for its value; compare it to get a
+    [`Predicate`][ivy_async.gamepad.Predicate].
 
     >>> pad = Gamepad()
     >>> raised = pad.axis("right_trigger") > 0.5
@@ -160,7 +166,8 @@ class Gamepad:
 
     ``deadband``: axis values with a magnitude at or below it read as 0.0 (sticks rarely rest
     at exactly zero). ``source``: a function ``source(gamepad)`` that reads the hardware and
-    calls :meth:`update`; :meth:`poll` calls it. Other button and axis names can be given.
+    calls [`update`][ivy_async.gamepad.Gamepad.update]; [`poll`][ivy_async.gamepad.Gamepad.poll]
+    calls it. Other button and axis names can be given.
     """
 
     def __init__(
@@ -292,7 +299,8 @@ class Gamepad:
 
     @classmethod
     def from_xbox_controller(cls, controller: Any, *, deadband: float = 0.0) -> Gamepad:
-        """A gamepad fed from RobotPy's ``wpilib.XboxController`` by :meth:`poll`.
+        """A gamepad fed from RobotPy's ``wpilib.XboxController`` by
+        [`poll`][ivy_async.gamepad.Gamepad.poll].
 
         Values are WPILib's own (sticks -1..1 with +y *down*, triggers 0..1); the d-pad comes
         from ``getPOV()`` (diagonals press both neighbours).
@@ -328,7 +336,8 @@ class Gamepad:
     def from_pygame_joystick(
         cls, joystick: Any, *, layout: PygameLayout | None = None, deadband: float = 0.0
     ) -> Gamepad:
-        """A gamepad fed from a ``pygame.joystick.Joystick`` by :meth:`poll`.
+        """A gamepad fed from a ``pygame.joystick.Joystick`` by
+        [`poll`][ivy_async.gamepad.Gamepad.poll].
 
         Call ``pygame.event.pump()`` (or handle events) once per loop before ``poll()``, as
         pygame requires. ``layout`` maps names to the joystick's button/axis indices; the

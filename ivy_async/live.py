@@ -7,8 +7,9 @@
 
 The view shows every live run (state, priority, requirements, time in state, what it runs
 inline), who holds and who waits for each requirement, and the tick statistics; lines printed
-with :meth:`LiveView.print` scroll above it. :func:`render_snapshot` builds the same picture
-as a ``rich`` renderable, for a dashboard of your own.
+with [`LiveView.print`][ivy_async.live.LiveView.print] scroll above it.
+[`render_snapshot`][ivy_async.live.render_snapshot] builds the same picture as a ``rich``
+renderable, for a dashboard of your own.
 """
 
 from __future__ import annotations
@@ -93,7 +94,8 @@ def render_snapshot(
 
 
 class LiveView:
-    """A refreshing terminal view of the snapshots handed to :meth:`update`.
+    """A refreshing terminal view of the snapshots handed to
+    [`update`][ivy_async.live.LiveView.update].
 
     ``footer`` (optional) returns a line shown under the tables (the demo shows the robot's
     state there). ``console`` is a ``rich.console.Console`` (default: the terminal).

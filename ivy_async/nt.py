@@ -10,7 +10,8 @@ Both need the ``nt`` extra (``pip install 'ivy-async[nt]'``: pyntcore and robotp
 What is published
 -----------------
 The same keys, under a table (``/ivy`` unless told otherwise), go to NetworkTables 4
-(:func:`publish`) and to a WPILib data log (:func:`log_to_wpilog`):
+([`publish`][ivy_async.nt.publish]) and to a WPILib data log
+([`log_to_wpilog`][ivy_async.nt.log_to_wpilog]):
 
 - ``Scheduler/Names`` (string[]) and ``Scheduler/Ids`` (int[]): every live run (running, then
   suspended, then queued) and its id, in the same order.
@@ -32,7 +33,7 @@ with the same label gets `` (2)``.
 
 Updates happen at the start of a tick, ``rate`` times per second of scheduler time (10 by
 default); events are written as they happen. A handle stops with the scheduler or at
-:meth:`~NTPublisher.close`: its topics are unpublished, the NetworkTables instance it created
+`close`: its topics are unpublished, the NetworkTables instance it created
 (if it did) is destroyed with its threads, and the data log is flushed and closed.
 """
 
@@ -142,9 +143,9 @@ class _NTSink(Sink):
 
 
 class NTPublisher(Mirror):
-    """The handle :func:`publish` returns: keeps the scheduler's table up to date.
+    """The handle [`publish`][ivy_async.nt.publish] returns: keeps the scheduler's table up to date.
 
-    Use it as a context manager, call :meth:`close`, or let the scheduler's shutdown stop it.
+    Use it as a context manager, call `close`, or let the scheduler's shutdown stop it.
     """
 
     def __init__(
@@ -190,7 +191,7 @@ def publish(
     NT4 server at that address and ``port``. Updates happen at the start of a tick, ``rate``
     times per second of scheduler time at most.
 
-    Call it inside ``async with Scheduler() as sched:`` (or on an open ``SyncScheduler``)::
+    Call it inside ``async with Scheduler() as sched:`` (or on an open ``SyncScheduler``):
 
         dashboard = nt.publish(sched, instance=ntcore.NetworkTableInstance.getDefault())
     """
@@ -282,7 +283,8 @@ _LOG_ENTRIES: dict[Kind, Callable[..., Any]] = {
 
 
 class WpilogWriter(Mirror):
-    """The handle :func:`log_to_wpilog` returns: keeps writing the scheduler to the file."""
+    """The handle [`log_to_wpilog`][ivy_async.nt.log_to_wpilog] returns: keeps writing the scheduler
+    to the file."""
 
     def __init__(
         self, sched: Scheduler | SyncScheduler, sink: _LogSink, rate: float, where: str, path: Path
@@ -307,12 +309,13 @@ def log_to_wpilog(
     table: str = "/ivy",
     rate: float = 10.0,
 ) -> WpilogWriter:
-    """Write what :func:`publish` shows to a WPILib data log (``.wpilog``) AdvantageScope opens.
+    """Write what [`publish`][ivy_async.nt.publish] shows to a WPILib data log (``.wpilog``)
+    AdvantageScope opens.
 
     Entries are named like the NetworkTables topics (``/ivy/requirements/arm/holder``...), minus
     the dashboard plumbing (``.type``, ``Cancel``). Timestamps are scheduler time since the log
     began, so a match replayed on a virtual clock shows match time. The file is flushed at every
-    update and closed with the scheduler (or :meth:`~WpilogWriter.close`)::
+    update and closed with the scheduler (or `close`):
 
         recorder = nt.log_to_wpilog(sched, "logs/match-12.wpilog")
     """

@@ -73,7 +73,7 @@ def ignoring_disable(cmd: Command) -> Command:
     ``ignoringDisable(True)``).
 
     [`IvyRobot`][ivy_async.robotpy.IvyRobot] ends every other run when the robot is disabled, and
-    keeps the others from running while it stays disabled::
+    keeps the others from running while it stays disabled:
 
         reset_pose = ignoring_disable(instant(drivetrain.reset_odometry).named("reset pose"))
         self.scheduler.bind(pad.start).rise(reset_pose)     # works while disabled too
@@ -238,7 +238,7 @@ def as_commands2(cmd: Command, scheduler: SyncScheduler) -> commands2.Command:
     done (at once if it was rejected); ``end(True)`` cancels the run if it is still live and this
     wrapper started it (a run that was already live is left alone, as ``proxy()`` does). Its
     commands2 requirements are those of ``cmd``'s requirements that are ``commands2.Subsystem``
-    objects. So a robot keeps its ``CommandScheduler`` and button bindings::
+    objects. So a robot keeps its ``CommandScheduler`` and button bindings:
 
         controller.a().whileTrue(as_commands2(raise_arm, self.scheduler))
 

@@ -10,15 +10,15 @@
 
 How it works, and why this way
 ------------------------------
-Command bodies stay ``async def``: the :class:`SyncScheduler` owns a private asyncio event loop
-in the thread that made it, and each call (``tick()``, ``schedule()``, ``cancel()``...) runs that
-loop with ``run_until_complete`` until the call's work is done, then returns. There is no second
-thread and no hand-off per tick, so a tick costs the async tick plus one turn of the loop, and
-command code runs in the caller's thread (safe to touch WPILib objects from).
+Command bodies stay ``async def``: the [`SyncScheduler`][ivy_async.sync.SyncScheduler] owns a
+private asyncio event loop in the thread that made it, and each call (``tick()``, ``schedule()``,
+``cancel()``...) runs that loop with ``run_until_complete`` until the call's work is done, then
+returns. There is no second thread and no hand-off per tick, so a tick costs the async tick plus one
+turn of the loop, and command code runs in the caller's thread (safe to touch WPILib objects from).
 
-The async :class:`~ivy_async.Scheduler` lives inside, entered by a *host* task that stays parked
-between calls (an anyio task group must be left by the task that entered it). Between two calls
-the loop does not run at all: a body awaiting something foreign (``anyio.sleep``, a socket)
+The async [`Scheduler`][ivy_async.Scheduler] lives inside, entered by a *host* task that stays
+parked between calls (an anyio task group must be left by the task that entered it). Between two
+calls the loop does not run at all: a body awaiting something foreign (``anyio.sleep``, a socket)
 makes progress only while a call is running. ``ctx.tick()``, ``ctx.sleep()`` and
 ``ctx.wait_until()`` are unaffected: they are served by ticks.
 
@@ -77,11 +77,11 @@ class SyncScheduler:
     It opens at construction and must be closed (``close()``, or use it as a context manager):
     closing ends every run INTERRUPTED with its hooks (motors stop) and withdraws the queued.
     Use it from the thread that created it. Options are those of
-    :class:`~ivy_async.Scheduler` (there is no ``period``: the caller's loop ticks it).
+    [`Scheduler`][ivy_async.Scheduler] (there is no ``period``: the caller's loop ticks it).
 
     The stall watchdog watches this thread while a call runs: a body, hook or binding that holds
     it longer than ``stall_threshold`` (0.1 s by default) is logged while it does, and with
-    ``stall_action="fail"`` fails in place. Between calls nothing runs, so nothing stalls::
+    ``stall_action="fail"`` fails in place. Between calls nothing runs, so nothing stalls:
 
         sched = SyncScheduler(stall_threshold=0.05, stall_action="fail")
 
@@ -202,12 +202,12 @@ class SyncScheduler:
 
     @property
     def scheduler(self) -> Scheduler:
-        """The async :class:`~ivy_async.Scheduler` inside (``ctx.scheduler`` in bodies)."""
+        """The async [`Scheduler`][ivy_async.Scheduler] inside (``ctx.scheduler`` in bodies)."""
         return self._sched
 
     @property
     def closed(self) -> bool:
-        """True once :meth:`close` has run."""
+        """True once [`close`][ivy_async.sync.SyncScheduler.close] has run."""
         return self._closed
 
     @property
@@ -261,12 +261,14 @@ class SyncScheduler:
         return self._sched.holder(requirement)
 
     def bind(self, pred: Callable[[], object]) -> Binding:
-        """Poll ``pred`` at the start of every tick (see :meth:`Scheduler.bind`)."""
+        """Poll ``pred`` at the start of every tick (see
+        [`Scheduler.bind`][ivy_async.Scheduler.bind])."""
         self._check("bind")
         return self._sched.bind(pred)
 
     def set_default(self, requirement: Hashable, cmd: Command | None) -> None:
-        """Default command of ``requirement`` (see :meth:`Scheduler.set_default`)."""
+        """Default command of ``requirement`` (see
+        [`Scheduler.set_default`][ivy_async.Scheduler.set_default])."""
         self._check("set_default")
         self._sched.set_default(requirement, cmd)
 

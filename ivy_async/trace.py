@@ -20,13 +20,14 @@ https://ui.perfetto.dev or ``chrome://tracing``. It has three groups of tracks:
   counter, and a global marker for every overrun.
 
 Timestamps are microseconds of *scheduler* time since the recorder started, so a match replayed
-on a :class:`~ivy_async.testing.VirtualClock` shows match time, not the few milliseconds it took.
+on a [`VirtualClock`][ivy_async.testing.VirtualClock] shows match time, not the few milliseconds it
+took.
 
-:func:`render_timeline` draws the requirement tracks with matplotlib (the ``plot`` extra): one row
-per requirement, holders as coloured bars (a composition's children as labelled sub-bars inside
-its bar, a lane per level of nesting), suspended claims hatched under them, queued claims
-dotted, interruptions marked with a cross and failures with a star. It reads the exported JSON
-only, so it can redraw a trace saved earlier.
+[`render_timeline`][ivy_async.trace.render_timeline] draws the requirement tracks with matplotlib
+(the ``plot`` extra): one row per requirement, holders as coloured bars (a composition's children as
+labelled sub-bars inside its bar, a lane per level of nesting), suspended claims hatched under them,
+queued claims dotted, interruptions marked with a cross and failures with a star. It reads the
+exported JSON only, so it can redraw a trace saved earlier.
 Rejections show as hollow circles on the requirements that were refused.
 """
 
@@ -97,8 +98,9 @@ class _RunTrack:
 class TraceRecorder:
     """Subscribes to a scheduler's events and keeps them as Chrome trace events.
 
-    Recording starts at construction and stops at :meth:`close` (or when the ``with`` block
-    ends); :meth:`to_dict` and :meth:`save` may be called at any time, and show the runs still
+    Recording starts at construction and stops at [`close`][ivy_async.trace.TraceRecorder.close] (or
+    when the ``with`` block ends); [`to_dict`][ivy_async.trace.TraceRecorder.to_dict] and
+    [`save`][ivy_async.trace.TraceRecorder.save] may be called at any time, and show the runs still
     live as bars that end "now" (with ``"open": true`` in their ``args``).
 
     ``ticks=False`` leaves out the per-tick markers (a long match at 50 Hz has many).
@@ -567,7 +569,7 @@ class TraceRecorder:
         return target
 
     def render(self, path: str | os.PathLike[str], *, title: str | None = None) -> Timeline:
-        """Shorthand for :func:`render_timeline` on this recording."""
+        """Shorthand for [`render_timeline`][ivy_async.trace.render_timeline] on this recording."""
         return render_timeline(self, path, title=title)
 
 
@@ -592,7 +594,8 @@ _HANDLERS: dict[type[Event], Any] = {
 
 @dataclass(frozen=True)
 class Timeline:
-    """What :func:`render_timeline` drew: the file, its rows top to bottom, and the legend."""
+    """What [`render_timeline`][ivy_async.trace.render_timeline] drew: the file, its rows top to
+    bottom, and the legend."""
 
     path: Path
     rows: tuple[str, ...]

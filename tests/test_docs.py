@@ -523,6 +523,22 @@ def test_no_page_cites_a_document_outside_the_site(site: Path) -> None:
     assert not _offenders(site, cites, text="html")
 
 
+_ROLE_IN_SOURCE = re.compile(r":(?:py:)?(?:meth|class|func|attr|mod|exc|data|obj|const):`")
+
+
+def test_no_docstring_uses_a_sphinx_role() -> None:
+    # mkdocstrings renders Markdown: cross-reference a name the API reference renders with
+    # [`Scheduler.tick`][ivy_async.Scheduler.tick], anything else with plain backticks. Checked in
+    # the source too, so a role in a private module, which the site does not render, is caught.
+    found = [
+        f"{path.relative_to(ROOT)}:{number}"
+        for path in sorted((ROOT / "ivy_async").rglob("*.py"))
+        for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1)
+        if _ROLE_IN_SOURCE.search(line)
+    ]
+    assert not found, f"reST roles in docstrings: {found}"
+
+
 _EXTERNAL = re.compile(
     r"""<script\b[^>]*\bsrc=["'](?:https?:)?//[^"']+["']"""
     r"""|<link\b[^>]*\brel=["']stylesheet["'][^>]*\bhref=["'](?:https?:)?//[^"']+["']"""

@@ -14,9 +14,9 @@ A scripted driver works a gamepad, and bindings turn its buttons into commands:
 - **right bumper** runs *vision align*, whose camera fails mid-way: the failure is isolated,
   driver control resumes and the rest of the robot carries on.
 
-Everything runs on a :class:`~ivy_async.testing.VirtualClock` (a 9-second match replays in well
-under a second) unless ``--realtime``. The event log is printed as it happens (or a live view of
-the scheduler's snapshot with ``--live``), and the run is saved as ``demo-trace.json`` (Chrome
+Everything runs on a [`VirtualClock`][ivy_async.testing.VirtualClock] (a 9-second match replays in
+well under a second) unless ``--realtime``. The event log is printed as it happens (or a live view
+of the scheduler's snapshot with ``--live``), and the run is saved as ``demo-trace.json`` (Chrome
 trace: open it in https://ui.perfetto.dev) and drawn as ``demo-timeline.png``.
 """
 

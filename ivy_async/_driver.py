@@ -73,7 +73,8 @@ class Strand:
         self.hook_owed = False
         self.hook_counted = False
         self.park_gen = -1
-        self.resume_event: anyio.Event | None = None
+        # Set while the strand holds a result: the resumption or the run's end sets it.
+        self.resume_event: anyio.Event | _Hold | None = None
         self.task: Any = None  # trio: the strand's task, for the gate (see _park)
         self.gate_abort: Any = None  # trio: its abort function at the gate
 
@@ -160,16 +161,19 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                         error = exc
                 break
             # Resumed: continue where it stopped, at the next tick. The scheduler counted the
-            # resumption; it is accounted for once this strand is parked at the gate again.
-            if strand.counted:
-                strand.counted = False
-                sched._slice_done()
-            try:
-                yield from gate.wait(strand)
-            except BaseException as exc:
-                # Delivered at once, unless the run was suspended again while it waited for
-                # that tick (the loop re-checks): then it is held like any other result.
-                send, error = None, exc
+            # resumption; it is accounted for once this strand is parked at the gate again (and
+            # again after each further resumption that wakes it there before the tick).
+            while True:
+                if strand.counted:
+                    strand.counted = False
+                    sched._slice_done()
+                try:
+                    released = yield from _next_tick(strand)
+                except BaseException as exc:  # pragma: no cover - a shielded park raises nothing
+                    send, error = None, exc
+                    break
+                if released or run._paused or not run.state.live:
+                    break
             if strand.hook_owed and not strand.hook_counted and not run._paused:
                 strand.hook_counted = True  # the held hook goes on: owed again
                 sched._busy += 1
@@ -188,3 +192,59 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                     yield from anyio.lowlevel.checkpoint().__await__()
                 except BaseException as exc:
                     error = exc
+
+
+class _Hold:
+    """What the run's end, or a resumption, pulls to wake a strand in :func:`_next_tick`.
+
+    It stands in :attr:`Strand.resume_event` (whose ``set()`` both call), so the strand reads as
+    held to everyone who asks: it owes no slice until the tick releases it.
+    """
+
+    __slots__ = ("scope",)
+
+    def __init__(self, scope: anyio.CancelScope) -> None:
+        self.scope = scope
+
+    def set(self) -> None:
+        self.scope.cancel()
+
+
+@types.coroutine
+def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
+    """After a resumption: park ``strand`` at the gate until the next tick, shielded from the
+    cancel scopes around it; return whether the tick released it (else the hold woke it).
+
+    The shield is for the body's own scopes: a deadline that passed while the run was
+    suspended (trio's ``sleep`` is one) leaves its scope cancelled, and an unshielded park would
+    take that cancellation at once, so the body would continue during the resuming call
+    instead of at the tick, and a value held for it would be dropped for the cancellation. The
+    held result goes first; the body meets the pending cancellation at its next await. What
+    must reach the strand before the tick, the run's end or another resumption, wakes it
+    through :class:`_Hold`; a cancellation from anywhere else is delivered after the tick.
+    """
+    gate = strand.run._sched._gate
+    released = False
+    with anyio.CancelScope(shield=True) as hold:  # swallows its own cancellation: the hold's
+        strand.resume_event = _Hold(hold)
+        try:
+            if gate.bind() == "asyncio":
+                # A future of its own, not the shared one: cancelling another parked task
+                # cancels the shared future, and a task whose held result is a cancellation
+                # still reads as being cancelled, so TickGate.wait would take that wake-up for
+                # its own. Only the hold cancels this task here.
+                gen = gate._gen
+                strand.park_gen = gen
+                gate._parked.append(strand)
+                try:
+                    while strand.park_gen == gen:
+                        yield from gate.own_future()
+                except BaseException:
+                    gate.left(strand, gen)
+                    raise
+            else:
+                yield from gate.wait(strand)
+            released = True
+        finally:
+            strand.resume_event = None
+    return released

@@ -7,7 +7,8 @@ Each test is the smallest deterministic reproduction of what the stateful suite
 from __future__ import annotations
 
 import logging
-from collections.abc import Awaitable
+from collections.abc import Awaitable, Callable, Coroutine
+from typing import Any
 
 import anyio
 import anyio.lowlevel
@@ -20,6 +21,7 @@ from ivy_async import (
     Context,
     EndCondition,
     InterruptedBehavior,
+    Run,
     RunState,
     Scheduler,
     lazy,
@@ -690,3 +692,190 @@ async def test_a_childs_async_end_hook_still_waiting_when_its_parent_resumes_is_
     release.set()
     await sched.settle()
     assert log == ["hook begins", "hook ends", "second starts"]
+
+
+# -- a result held through a suspension is delivered at the first tick after the resumption ------
+
+
+def _held(run: Run) -> bool:
+    """The run's foreign await has completed and its driver holds the result for it."""
+    return any(strand.resume_event is not None for strand in run._strands)
+
+
+async def _until_held(run: Run) -> None:
+    with anyio.fail_after(5):  # a bound: the foreign await ends on its own, in real time
+        while not _held(run):
+            await anyio.lowlevel.checkpoint()
+
+
+def _suspendable(body: Callable[[Context], Coroutine[Any, Any, None]]) -> Command:
+    return Command(body, name="worker", requires="arm", interrupted=InterruptedBehavior.SUSPEND)
+
+
+async def _suspend_hold_and_resume(
+    sched: Scheduler, worker: Run, arrive: Callable[[], object]
+) -> None:
+    """Suspend ``worker`` (parked in a foreign await), let ``arrive`` complete that await while
+    it is suspended, tick twice, and resume it with the resuming call's ``settle()``."""
+    bumper = sched.schedule(_bumper())
+    await sched.settle()
+    assert worker.state is RunState.SUSPENDED
+    arrive()
+    await _until_held(worker)
+    await sched.tick()
+    await sched.tick()
+    bumper.cancel()
+    await sched.settle()
+    assert worker.state is RunState.RUNNING
+
+
+async def test_a_foreign_sleep_that_ends_during_a_suspension_continues_at_the_tick_after(
+    sched: Scheduler,
+) -> None:
+    # trio's sleep ends by its cancel scope's deadline, and the scope stays cancelled. The
+    # driver waited for the tick after the resumption unshielded, inside that scope, so it took
+    # the cancellation at once and the body went on during the resuming call's settle(), before
+    # any tick: about one run in three on trio, depending on which task trio ran first. On
+    # asyncio a deadline of the body's own (below) did the same every time.
+    log: list[str] = []
+
+    async def worker(ctx: Context) -> None:
+        await ctx.tick()
+        await anyio.sleep(0.01)  # the foreign await of the scenario: it ends in real time
+        log.append("after the sleep")
+        while True:
+            await ctx.tick()
+
+    for attempt in range(50):
+        log.clear()
+
+        run = sched.schedule(_suspendable(worker))
+        await sched.settle()
+        await sched.tick()
+        await _suspend_hold_and_resume(sched, run, lambda: None)
+        assert log == [], f"attempt {attempt}: continued before the tick"
+        await sched.tick()
+        assert log == ["after the sleep"], f"attempt {attempt}"
+        run.cancel()
+        await sched.settle()
+
+
+async def test_a_deadline_of_the_body_that_passes_during_a_suspension_is_met_at_the_tick_after(
+    sched: Scheduler,
+) -> None:
+    # The cause above, without the clock: the body's own scope is cancelled while it is
+    # suspended inside it.
+    log: list[str] = []
+    scopes: list[anyio.CancelScope] = []
+
+    async def worker(ctx: Context) -> None:
+        with anyio.CancelScope() as scope:
+            scopes.append(scope)
+            await anyio.sleep_forever()
+        log.append(f"cancelled caught: {scope.cancelled_caught}")
+        while True:
+            await ctx.tick()
+
+    run = sched.schedule(_suspendable(worker))
+    await sched.settle()
+    await _suspend_hold_and_resume(sched, run, lambda: scopes[0].cancel())
+    assert log == []
+    await sched.tick()
+    assert log == ["cancelled caught: True"]
+
+
+async def test_a_value_held_through_a_suspension_is_not_dropped_for_a_cancellation_meanwhile(
+    sched: Scheduler,
+) -> None:
+    # A message arrives for the suspended body, then its scope is cancelled. The resumption used
+    # to drop the held message for the cancellation: the item was gone from the stream and the
+    # body never saw it. The message comes first, at the tick; the cancellation at the body's
+    # next await.
+    send, receive = anyio.create_memory_object_stream[str](1)
+    log: list[str] = []
+    scopes: list[anyio.CancelScope] = []
+
+    async def worker(ctx: Context) -> None:
+        with anyio.CancelScope() as scope:
+            scopes.append(scope)
+            log.append(await receive.receive())
+            await ctx.tick()
+            log.append("not reached: the scope is cancelled")
+        log.append(f"cancelled caught: {scope.cancelled_caught}")
+        while True:
+            await ctx.tick()
+
+    def arrive() -> None:
+        send.send_nowait("message")
+        scopes[0].cancel()
+
+    with send, receive:
+        run = sched.schedule(_suspendable(worker))
+        await sched.settle()
+        await _suspend_hold_and_resume(sched, run, arrive)
+        assert log == []
+        await sched.tick()
+        assert log[:1] == ["message"]
+        await anyio.wait_all_tasks_blocked()  # the cancellation, met at the body's next await
+        assert log == ["message", "cancelled caught: True"]
+
+
+async def test_a_run_cancelled_between_its_resumption_and_the_next_tick_ends_at_once(
+    sched: Scheduler,
+) -> None:
+    # Waiting for the tick after a resumption is shielded from the body's scopes; the run's end
+    # must still reach it, or settle() would wait for a tick that a manual host never gives.
+    log = Log()
+    ends: list[EndCondition] = []
+
+    async def worker(ctx: Context) -> None:
+        try:
+            with anyio.CancelScope() as scope:
+                scopes.append(scope)
+                await anyio.sleep_forever()
+            log.add("worker", "went on")
+        finally:
+            log.add("worker", "unwound")
+
+    scopes: list[anyio.CancelScope] = []
+    run = sched.schedule(_suspendable(worker).set_end(ends.append))
+    await sched.settle()
+    await _suspend_hold_and_resume(sched, run, lambda: scopes[0].cancel())
+    run.cancel()
+    with anyio.fail_after(5):
+        await sched.settle()
+    assert run.state is RunState.INTERRUPTED
+    assert log.of("worker") == ["unwound"]
+    assert ends == [EndCondition.SUSPENDED, EndCondition.INTERRUPTED]
+
+
+async def test_a_run_suspended_again_before_the_tick_after_its_resumption_holds_on(
+    sched: Scheduler,
+) -> None:
+    # Suspended and resumed again while it waits for that tick: the second resumption wakes the
+    # wait, which parks again; the held result still goes to the body at the next tick only.
+    log: list[str] = []
+    scopes: list[anyio.CancelScope] = []
+
+    async def worker(ctx: Context) -> None:
+        with anyio.CancelScope() as scope:
+            scopes.append(scope)
+            await anyio.sleep_forever()
+        log.append("went on")
+        while True:
+            await ctx.tick()
+
+    run = sched.schedule(_suspendable(worker))
+    await sched.settle()
+    await _suspend_hold_and_resume(sched, run, lambda: scopes[0].cancel())
+    bumper = sched.schedule(_bumper())
+    await sched.settle()
+    assert run.state is RunState.SUSPENDED
+    await sched.tick()
+    assert log == []
+    bumper.cancel()
+    await sched.settle()
+    assert run.state is RunState.RUNNING
+    assert log == []
+    await sched.tick()
+    assert log == ["went on"]

@@ -12,6 +12,7 @@ import gc
 import statistics
 import time
 import tracemalloc
+from collections import deque
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any, NamedTuple, TypeVar
 
@@ -21,9 +22,11 @@ import ivy_async
 from ivy_async import (
     BlockedBehavior,
     Command,
+    ConflictBehavior,
     Context,
     EndCondition,
     InterruptedBehavior,
+    Run,
     RunState,
     Scheduler,
 )
@@ -47,6 +50,7 @@ __all__ = [
     "run_on",
     "schedule_cost_us",
     "utility_us",
+    "waiting_line_us",
 ]
 
 T = TypeVar("T")
@@ -400,6 +404,91 @@ async def handover(samples: int, built: bool = False) -> HandoverResult:
             run.cancel()
             await sched.settle()
     return HandoverResult(statistics.median(to_end), statistics.median(to_first), max_ticks)
+
+
+# -- the waiting line -----------------------------------------------------------------------------
+
+
+async def waiting_line_us(kind: str, waiters: int, samples: int) -> float:
+    """Median µs of the decision calls that serve a waiting line of ``waiters`` runs queued on
+    one requirement (only the calls: the line is served inside them; the settles between them
+    are not timed).
+
+    ``bumper``: ``schedule()`` of a higher-priority command onto the requirement (its holder is
+    suspended into the line) plus its ``cancel()`` (the holder resumes, ahead of every waiter).
+    ``handover``: ``cancel()`` of the holder, so the waiter at the front starts; a fresh waiter
+    then joins at the back, untimed, to keep the line ``waiters`` long.
+    """
+
+    async def ticking(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    def waiter(i: int) -> Command:
+        return Command(
+            ticking,
+            name=f"waiter{i}",
+            requires=("arm",),
+            blocked=BlockedBehavior.QUEUE,
+            conflict=ConflictBehavior.QUEUE,
+        )
+
+    times: list[float] = []
+    async with Scheduler(period=None, clock=VirtualClock()) as sched:
+        schedule, cancel = sched.schedule, sched.cancel
+        if kind == "bumper":
+            holder = schedule(
+                Command(
+                    ticking,
+                    name="holder",
+                    requires=("arm",),
+                    priority=1,
+                    interrupted=InterruptedBehavior.SUSPEND,
+                )
+            )
+        else:
+            holder = schedule(waiter(0))
+        line = deque(schedule(waiter(i)) for i in range(1, waiters + 1))
+        await sched.settle()
+        await sched.tick()
+        for run in line:
+            _expect(run, RunState.QUEUED, "a waiter is not queued")
+        bumper = Command(ticking, name="bumper", requires=("arm",), priority=2)
+        for i in range(samples + WARMUP_TICKS):
+            gc.disable()
+            if kind == "bumper":
+                start = clock_ns()
+                run = schedule(bumper)
+                elapsed = clock_ns() - start
+                gc.enable()
+                await sched.settle()
+                _expect(run, RunState.RUNNING, "the bumper did not start")
+                _expect(holder, RunState.SUSPENDED, "the bumper did not suspend the holder")
+                gc.disable()
+                start = clock_ns()
+                cancel(run)
+                elapsed += clock_ns() - start
+                gc.enable()
+                await sched.settle()
+                _expect(holder, RunState.RUNNING, "the holder did not resume")
+            else:
+                start = clock_ns()
+                cancel(holder)
+                elapsed = clock_ns() - start
+                gc.enable()
+                holder = line.popleft()
+                _expect(holder, RunState.RUNNING, "the front waiter did not start")
+                line.append(schedule(waiter(waiters + 1 + i)))
+                await sched.settle()
+            if i >= WARMUP_TICKS:
+                times.append(elapsed / 1000.0)
+        sched.cancel_all()
+    return statistics.median(times)
+
+
+def _expect(run: Run, state: RunState, what: str) -> None:
+    if run.state is not state:
+        raise RuntimeError(f"waiting line: {what} ({run!r} is {run.state.name})")
 
 
 # -- memory ---------------------------------------------------------------------------------------

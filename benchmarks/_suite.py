@@ -38,6 +38,8 @@ class Config:
     memory_runs: int = 10_000
     schedule_live: tuple[int, int] = (10, 10_000)
     schedule_samples: int = 300
+    waiting_line: tuple[int, int] = (100, 10_000)
+    waiting_line_samples: int = 200
     handover_samples: int = 200
     periodic_ticks: int = 1000
     periodic_commands: int = 100
@@ -54,6 +56,8 @@ class Config:
             memory_runs=60,
             schedule_live=(10, 100),
             schedule_samples=5,
+            waiting_line=(10, 100),
+            waiting_line_samples=5,
             handover_samples=3,
             periodic_ticks=10,
             periodic_commands=5,
@@ -262,6 +266,23 @@ def _rows(cfg: Config) -> Iterator[Row]:
             f"{few} live", partial(commands2_peer.schedule_cost_us, few, cfg.schedule_samples),
             unit="µs",
         )  # fmt: skip
+
+    # The waiting line: serving it costs O(log N) per waiter started or resumed, not O(N).
+    few, many = cfg.waiting_line
+    for kind, name in (
+        ("bumper", "a bumper's schedule+cancel"),
+        ("handover", "cancel the holder: the next waiter starts"),
+    ):
+        for backend in backends:
+            yield _pair(
+                "waiting line", f"{name}: {many} vs {few} waiters", backend, rounds,
+                partial(_ivy.run_on, backend, _ivy.waiting_line_us, kind, many,
+                        cfg.waiting_line_samples),
+                f"{few} waiters",
+                partial(_ivy.run_on, backend, _ivy.waiting_line_us, kind, few,
+                        cfg.waiting_line_samples),
+                unit="µs", target="ratio ≤ 2", limit=2.0,
+            )  # fmt: skip
 
     # Handover: schedule a higher-priority command → victim's end hook → newcomer's first line.
     for backend in backends:

@@ -143,11 +143,7 @@ def tables(sched: Scheduler) -> dict[str, int]:
         "step_active": len(sched._step_active),
         "jobs": len(sched._jobs),
         "quiet_events": len(sched._quiet_events),
-        "owner": len(arbiter.owner),
-        "draining": len(arbiter.draining),
-        "older": len(arbiter._older),
-        "waiting": len(arbiter._waiting),
-        "by_requirement": len(arbiter._by_requirement),
+        **arbiter.table_sizes(),
         # The heap keeps cancelled entries until it compacts (bounded); count both.
         "timer_heap": timers["timers"],
         "timers": sum(1 for entry in sched._timers._heap if entry.live),

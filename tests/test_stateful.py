@@ -1400,11 +1400,7 @@ class World:
         stats = sched.statistics()
         tables = {
             "live": stats.running + stats.suspended + stats.queued,
-            "owner": len(arbiter.owner),
-            "draining": len(arbiter.draining),
-            "older": len(arbiter._older),
-            "waiting": len(arbiter._waiting),
-            "by_requirement": len(arbiter._by_requirement),
+            **arbiter.table_sizes(),
             "stepped": stats.stepped,
             "jobs": stats.jobs,
             "parked": stats.parked,

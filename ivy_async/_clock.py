@@ -7,12 +7,14 @@ loop) reads one clock, the scheduler's. The default :class:`MonotonicClock` is w
 
 from __future__ import annotations
 
+import math
 import time
+from fractions import Fraction
 from typing import Protocol, runtime_checkable
 
 import anyio
 
-__all__ = ["Clock", "MonotonicClock", "VirtualClock"]
+__all__ = ["Clock", "MonotonicClock", "TickGrid", "VirtualClock", "exact_seconds"]
 
 
 @runtime_checkable
@@ -46,34 +48,133 @@ class MonotonicClock:
 
 
 class VirtualClock:
-    """A clock whose time moves only by :meth:`advance`.
+    """A clock whose time moves only by :meth:`advance`, and adds up exactly.
 
     With ``Scheduler(clock=VirtualClock(), period=p)`` the scheduler's own loop advances it by
     ``p`` per tick and never sleeps in real time, so a two-minute match replays in milliseconds.
+
+    Time is kept as an exact fraction, and :meth:`now` is the float nearest to it. Each step is
+    taken as the simplest fraction that the float given stands for (``0.02`` is 1/50, ``1 / 60``
+    is 1/60; otherwise the shortest decimal that reads back as that float), so 750 advances of
+    0.02 read exactly 15.0, where adding floats would read 14.999999999999769 and a
+    ``ctx.sleep(15.0)`` would end a tick late.
 
     >>> clock = VirtualClock()
     >>> clock.advance(0.5)
     >>> clock.now()
     0.5
+    >>> for _ in range(750):
+    ...     clock.advance(0.02)
+    >>> clock.now()
+    15.5
     """
 
+    __slots__ = ("_float", "_num", "_scale", "_step")
+
     def __init__(self, start: float = 0.0) -> None:
-        self._now = float(start)
+        if not math.isfinite(start):
+            raise ValueError(f"VirtualClock: the start must be a finite time, not {start!r}")
+        # Now is _num / _scale seconds (exactly); _scale only grows, to a multiple of every
+        # denominator seen. _step is the last advance, in the same units, for sleep_until.
+        self._num, self._scale = exact_seconds(start)
+        self._step = 0
+        self._float = float(start)
 
     def now(self) -> float:
-        return self._now
+        return self._float
 
     def advance(self, seconds: float) -> None:
         """Move time forward by ``seconds`` (never backwards)."""
-        if seconds < 0:
-            raise ValueError(f"VirtualClock.advance: cannot go back in time ({seconds!r} s)")
-        self._now += seconds
+        if not seconds >= 0 or seconds == math.inf:
+            what = "cannot go back in time" if seconds < 0 else "the step must be finite"
+            raise ValueError(f"VirtualClock.advance: {what} ({seconds!r} s)")
+        num, den = exact_seconds(seconds)
+        step = num * self._rescale(den)
+        self._step = step
+        self._set(self._num + step)
 
     async def sleep_until(self, deadline: float) -> None:
-        if deadline > self._now:
-            self._now = deadline
+        if deadline > self._float:
+            if not math.isfinite(deadline):
+                raise ValueError(f"VirtualClock.sleep_until: {deadline!r} is never")
+            # A loop that ticks on a grid asks for now plus the step it took last time: that
+            # exact time, not the float's own fraction (which may be a hair off the grid).
+            target = self._num + self._step
+            if target / self._scale != deadline:
+                num, den = exact_seconds(deadline)
+                target = num * self._rescale(den)
+                self._step = target - self._num
+            self._set(target)
         # Let every other task run once, so a virtual-time loop never starves the event loop.
         await anyio.lowlevel.checkpoint()
 
+    def _rescale(self, den: int) -> int:
+        """Make ``den`` divide the scale; return the factor from ``den`` to it."""
+        scale = self._scale
+        if scale % den:
+            grown = scale * den // math.gcd(scale, den)
+            factor = grown // scale
+            self._num *= factor
+            self._step *= factor
+            self._scale = scale = grown
+        return scale // den
+
+    def _set(self, num: int) -> None:
+        self._num = num
+        self._float = num / self._scale  # int / int is correctly rounded: the nearest float
+
     def __repr__(self) -> str:
-        return f"VirtualClock(now={self._now!r})"
+        return f"VirtualClock(now={self._float!r})"
+
+
+class TickGrid:
+    """The tick times of a periodic loop, ``start + k * period``, computed exactly.
+
+    Adding the period to a float deadline drifts (750 additions of 0.02 make 14.999999999999769),
+    which on a :class:`VirtualClock` ends a ``ctx.sleep(15.0)`` a tick late. The grid keeps
+    ``k``; :meth:`next_after` gives the next time on it, skipping any a slow tick missed (the
+    phase is kept, and ticks never run back to back).
+    """
+
+    __slots__ = ("_k", "_period", "_scale", "_start")
+
+    def __init__(self, start: float, period: float) -> None:
+        start_num, start_den = exact_seconds(start)
+        period_num, period_den = exact_seconds(period)
+        scale = start_den * period_den // math.gcd(start_den, period_den)
+        self._start = start_num * (scale // start_den)
+        self._period = period_num * (scale // period_den)
+        self._scale = scale
+        self._k = 0
+
+    def next_after(self, now: float) -> float:
+        """The next time on the grid, or the first one at or after ``now`` if that is later."""
+        self._k += 1
+        num, den = now.as_integer_ratio()  # now, exactly
+        scale = self._scale
+        if num * scale > (self._start + self._k * self._period) * den:
+            # The first k with start + k * period >= now, exactly.
+            self._k = -((self._start * den - num * scale) // (self._period * den))
+        return (self._start + self._k * self._period) / scale
+
+
+_EXACT: dict[float, tuple[int, int]] = {}
+
+
+def exact_seconds(seconds: float) -> tuple[int, int]:
+    """The fraction (numerator, denominator) that ``seconds`` stands for.
+
+    The simplest fraction with a denominator up to a million that rounds to exactly this float
+    (``0.02`` is 1/50, ``1 / 60`` is 1/60), or else the shortest decimal that does (``1e-07``
+    is 1/10,000,000): the number that was meant, not the float's binary approximation of it.
+    """
+    found = _EXACT.get(seconds)
+    if found is None:
+        simple = Fraction(seconds).limit_denominator(1_000_000)
+        if simple.numerator / simple.denominator != seconds:
+            simple = Fraction(repr(seconds))
+        found = (simple.numerator, simple.denominator)
+        if len(_EXACT) >= 256:  # the periods and steps of a program are few; deadlines are not
+            _EXACT.clear()
+        _EXACT[seconds] = found
+    return found

@@ -8,7 +8,8 @@ import time
 
 import pytest
 
-from ivy_async import Command, Context, IvyError, IvyValueError, Scheduler
+from ivy_async import Command, Context, IvyError, IvyValueError, Scheduler, sequential, wait
+from ivy_async._clock import TickGrid
 from ivy_async.testing import VirtualClock
 
 pytestmark = pytest.mark.anyio
@@ -103,3 +104,92 @@ async def test_negative_sleep_is_rejected(sched: Scheduler) -> None:
 def test_virtual_clock_cannot_go_back() -> None:
     with pytest.raises(ValueError, match="cannot go back"):
         VirtualClock().advance(-0.1)
+
+
+# -- virtual time is exact ------------------------------------------------------------------------
+
+AWKWARD_PERIODS = [0.02, 0.01, 1 / 60]
+
+
+@pytest.mark.parametrize("period", AWKWARD_PERIODS)
+def test_virtual_clock_adds_up_exactly(period: float) -> None:
+    # A two-minute match: adding floats drifts (750 steps of 0.02 made 14.999999999999769).
+    clock = VirtualClock()
+    ticks = round(120 / period)
+    for k in range(1, ticks + 1):
+        clock.advance(period)
+        if k % round(1 / period) == 0:
+            assert clock.now() == k // round(1 / period), f"after {k} steps"
+    assert clock.now() == 120.0
+    assert repr(clock) == "VirtualClock(now=120.0)"
+
+
+def test_virtual_clock_rejects_a_step_that_is_not_a_time() -> None:
+    clock = VirtualClock(start=1.5)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=r"^VirtualClock.advance: the step must be finite"):
+            clock.advance(bad)
+    with pytest.raises(ValueError, match="the start must be a finite time"):
+        VirtualClock(start=float("inf"))
+    assert clock.now() == 1.5
+
+
+def _sleep_then_wait(marks: list[float]) -> Command:
+    """``ctx.sleep(15)`` then ``wait(5)``, marking the scheduler time after each."""
+
+    async def body(ctx: Context) -> None:
+        await ctx.sleep(15.0)
+        marks.append(ctx.time)
+        await ctx.run(wait(5.0))
+        marks.append(ctx.time)
+
+    return Command(body, name="sleep then wait")
+
+
+@pytest.mark.parametrize("period", AWKWARD_PERIODS)
+async def test_sleep_then_wait_ends_at_exactly_20_s_ticking_by_hand(period: float) -> None:
+    clock = VirtualClock()
+    marks: list[float] = []
+    steps = sequential(wait(15.0), wait(5.0))
+    step_marks: list[float] = []
+    async with Scheduler(period=None, clock=clock) as sched:
+        run = sched.schedule(_sleep_then_wait(marks))
+        sched.schedule(steps.set_end(lambda _: step_marks.append(sched.time)))
+        await sched.settle()
+        ticks = 0
+        while not run.done:
+            clock.advance(period)
+            await sched.tick()
+            ticks += 1
+    assert marks == [15.0, 20.0]
+    assert step_marks == [20.0]
+    assert ticks == round(20 / period)  # not one tick late
+
+
+@pytest.mark.parametrize("period", AWKWARD_PERIODS)
+@pytest.mark.xfail(
+    strict=True,
+    reason="the periodic loop sums its deadlines (deadline += period): it passes, and this "
+    "marker goes, once Scheduler._periodic takes them from a TickGrid",
+)
+async def test_sleep_then_wait_ends_at_exactly_20_s_on_the_periodic_loop(period: float) -> None:
+    marks: list[float] = []
+    async with Scheduler(period=period, clock=VirtualClock()) as sched:
+        await sched.schedule(_sleep_then_wait(marks)).wait()
+    assert marks == [15.0, 20.0]
+
+
+@pytest.mark.parametrize("period", AWKWARD_PERIODS)
+def test_tick_grid_times_are_exact(period: float) -> None:
+    grid = TickGrid(0.0, period)
+    times = [grid.next_after(0.0) for _ in range(round(20 / period))]
+    assert times[round(15 / period) - 1] == 15.0
+    assert times[-1] == 20.0
+
+
+def test_tick_grid_skips_missed_ticks_and_keeps_the_phase() -> None:
+    grid = TickGrid(1.005, 0.01)
+    assert grid.next_after(1.005) == 1.015
+    assert grid.next_after(1.0999) == 1.105  # a slow tick: 1.025 ... 1.095 are skipped
+    assert grid.next_after(1.105) == 1.115  # on time again: the next one
+    assert grid.next_after(1.125) == 1.125  # exactly on a grid time: that one, not the next

@@ -852,8 +852,9 @@ async def test_a_run_cancelled_between_its_resumption_and_the_next_tick_ends_at_
 async def test_a_run_suspended_again_before_the_tick_after_its_resumption_holds_on(
     sched: Scheduler,
 ) -> None:
-    # Suspended and resumed again while it waits for that tick: the second resumption wakes the
-    # wait, which parks again; the held result still goes to the body at the next tick only.
+    # Suspended again while it waits for that tick, then resumed before a tick (the resumption
+    # wakes the wait, which parks again) and once more after one: each time the held result
+    # goes to the body at the next tick only.
     log: list[str] = []
     scopes: list[anyio.CancelScope] = []
 
@@ -868,14 +869,15 @@ async def test_a_run_suspended_again_before_the_tick_after_its_resumption_holds_
     run = sched.schedule(_suspendable(worker))
     await sched.settle()
     await _suspend_hold_and_resume(sched, run, lambda: scopes[0].cancel())
-    bumper = sched.schedule(_bumper())
-    await sched.settle()
-    assert run.state is RunState.SUSPENDED
-    await sched.tick()
-    assert log == []
-    bumper.cancel()
-    await sched.settle()
-    assert run.state is RunState.RUNNING
-    assert log == []
+    for tick_while_suspended in (False, True):
+        bumper = sched.schedule(_bumper())
+        await sched.settle()
+        assert run.state is RunState.SUSPENDED
+        if tick_while_suspended:
+            await sched.tick()
+        bumper.cancel()
+        await sched.settle()
+        assert run.state is RunState.RUNNING
+        assert log == []
     await sched.tick()
     assert log == ["went on"]

@@ -54,8 +54,8 @@ class VirtualClock:
     ``p`` per tick and never sleeps in real time, so a two-minute match replays in milliseconds.
 
     Time is kept as an exact fraction, and :meth:`now` is the float nearest to it. Each step is
-    taken as the simplest fraction that the float given stands for (``0.02`` is 1/50, ``1 / 60``
-    is 1/60; otherwise the shortest decimal that reads back as that float), so 750 advances of
+    taken as the fraction that the float given stands for (``0.02`` is 1/50, ``1 / 60`` is 1/60;
+    otherwise the shortest decimal that reads back as that float), so 750 advances of
     0.02 read exactly 15.0, where adding floats would read 14.999999999999769 and a
     ``ctx.sleep(15.0)`` would end a tick late.
 
@@ -164,9 +164,10 @@ _EXACT: dict[float, tuple[int, int]] = {}
 def exact_seconds(seconds: float) -> tuple[int, int]:
     """The fraction (numerator, denominator) that ``seconds`` stands for.
 
-    The simplest fraction with a denominator up to a million that rounds to exactly this float
-    (``0.02`` is 1/50, ``1 / 60`` is 1/60), or else the shortest decimal that does (``1e-07``
-    is 1/10,000,000): the number that was meant, not the float's binary approximation of it.
+    The fraction nearest to it with a denominator up to a million, if that rounds to exactly
+    this float (``0.02`` is 1/50, ``1 / 60`` is 1/60: a fraction with a small denominator is the
+    only one that near), or else the shortest decimal that does (``1e-07`` is 1/10,000,000):
+    the number that was meant, not the float's binary approximation of it.
     """
     found = _EXACT.get(seconds)
     if found is None:

@@ -270,8 +270,8 @@ def _rows(cfg: Config) -> Iterator[Row]:
     # The waiting line: serving it costs O(log N) per waiter started or resumed, not O(N).
     few, many = cfg.waiting_line
     for kind, name in (
-        ("bumper", "a bumper's schedule+cancel"),
-        ("handover", "cancel the holder: the next waiter starts"),
+        ("bumper", "bumper schedule+cancel"),
+        ("handover", "cancel holder, next starts"),
     ):
         for backend in backends:
             yield _pair(

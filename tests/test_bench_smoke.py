@@ -14,6 +14,6 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     report = json.loads(out.read_text())
     groups = {row["group"] for row in report["rows"]}
     assert {"busy coroutine", "busy built/utility", "mixed 10% busy / 90% sleeping"} <= groups
-    assert {"parked", "schedule()", "handover", "memory", "periodic loop"} <= groups
+    assert {"parked", "schedule()", "waiting line", "handover", "memory", "periodic loop"} <= groups
     assert all(row["value"] > 0 for row in report["rows"] if row["group"] != "periodic loop")
     assert all(row["met"] is None for row in report["rows"])  # a smoke run judges nothing

@@ -152,10 +152,6 @@ class Arbiter:
             if behind is not None and not behind:
                 del older[req]
 
-    def all_free(self, run: Run) -> bool:
-        owner = self.owner
-        return all(req not in owner for req in run._requires)
-
     # -- the waiting line ------------------------------------------------------------------------
 
     def enqueue(self, run: Run) -> None:

@@ -134,6 +134,14 @@ def test_virtual_clock_rejects_a_step_that_is_not_a_time() -> None:
     assert clock.now() == 1.5
 
 
+async def test_virtual_clock_refuses_to_sleep_until_never() -> None:
+    clock = VirtualClock()
+    with pytest.raises(ValueError, match=r"^VirtualClock.sleep_until: inf is never$"):
+        await clock.sleep_until(float("inf"))
+    await clock.sleep_until(2.5)
+    assert clock.now() == 2.5
+
+
 def _sleep_then_wait(marks: list[float]) -> Command:
     """``ctx.sleep(15)`` then ``wait(5)``, marking the scheduler time after each."""
 

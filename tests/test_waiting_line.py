@@ -150,6 +150,7 @@ def test_serving_is_the_sort_of_every_waiter_wanting_a_freed_requirement(
         elif kind == "cancel" and line.waiting:
             run = list(line.waiting)[n % len(line.waiting)]
             line.arbiter.withdraw(run)
+            line.arbiter.withdraw(run)  # a no-op: it is not in the line any more
             del line.waiting[run]
         if kind == "serve" or not batched:
             line.serve()

@@ -128,34 +128,45 @@ class VirtualClock:
 
 
 class TickGrid:
-    """The tick times of a periodic loop, ``start + k * period``, computed exactly.
+    """The tick times of a periodic loop, ``anchor + k * period``, computed exactly.
 
-    Adding the period to a float deadline drifts (750 additions of 0.02 make 14.999999999999769),
-    which on a :class:`VirtualClock` ends a ``ctx.sleep(15.0)`` a tick late. The grid keeps
-    ``k``; :meth:`next_after` gives the next time on it, skipping any a slow tick missed (the
-    phase is kept, and ticks never run back to back).
+    In floats, the sum drifts (750 additions of 0.02 make 14.999999999999769) and even the
+    product is a hair off at some ticks (``23 * (1 / 60)`` is below ``23 / 60``), which on a
+    :class:`VirtualClock` ends a ``ctx.sleep`` of a whole number of periods a tick late. Here
+    tick ``k`` is the float nearest to the exact time.
+
+    >>> grid = TickGrid(0.0, 1 / 60)
+    >>> grid.at(23) == 23 / 60, grid.at(900)
+    (True, 15.0)
+    >>> grid.first_after(0.5)
+    31
     """
 
-    __slots__ = ("_k", "_period", "_scale", "_start")
+    __slots__ = ("_anchor", "_period", "_scale")
 
-    def __init__(self, start: float, period: float) -> None:
-        start_num, start_den = exact_seconds(start)
+    def __init__(self, anchor: float, period: float) -> None:
+        anchor_num, anchor_den = exact_seconds(anchor)
         period_num, period_den = exact_seconds(period)
-        scale = start_den * period_den // math.gcd(start_den, period_den)
-        self._start = start_num * (scale // start_den)
+        scale = anchor_den * period_den // math.gcd(anchor_den, period_den)
+        # The times are (_anchor + k * _period) / _scale seconds.
+        self._anchor = anchor_num * (scale // anchor_den)
         self._period = period_num * (scale // period_den)
         self._scale = scale
-        self._k = 0
 
-    def next_after(self, now: float) -> float:
-        """The next time on the grid, or the first one at or after ``now`` if that is later."""
-        self._k += 1
-        num, den = now.as_integer_ratio()  # now, exactly
-        scale = self._scale
-        if num * scale > (self._start + self._k * self._period) * den:
-            # The first k with start + k * period >= now, exactly.
-            self._k = -((self._start * den - num * scale) // (self._period * den))
-        return (self._start + self._k * self._period) / scale
+    def at(self, k: int) -> float:
+        """The time of tick ``k`` (tick 0 is the anchor)."""
+        return (self._anchor + k * self._period) / self._scale  # int / int: correctly rounded
+
+    def first_after(self, now: float) -> int:
+        """The first tick whose time (as :meth:`at` gives it) is later than ``now``: where a
+        loop that fell behind goes on, keeping the phase, never ticking back to back."""
+        num, den = now.as_integer_ratio()
+        # The first k with anchor + k * period > now, exactly (so no earlier float is later:
+        # rounding keeps the order), then past a float that rounded down to now.
+        k = max(0, (num * self._scale - self._anchor * den) // (self._period * den) + 1)
+        while self.at(k) <= now:
+            k += 1
+        return k
 
 
 _EXACT: dict[float, tuple[int, int]] = {}

@@ -175,11 +175,6 @@ async def test_sleep_then_wait_ends_at_exactly_20_s_ticking_by_hand(period: floa
 
 
 @pytest.mark.parametrize("period", AWKWARD_PERIODS)
-@pytest.mark.xfail(
-    strict=True,
-    reason="the periodic loop sums its deadlines (deadline += period): it passes, and this "
-    "marker goes, once Scheduler._periodic takes them from a TickGrid",
-)
 async def test_sleep_then_wait_ends_at_exactly_20_s_on_the_periodic_loop(period: float) -> None:
     marks: list[float] = []
     async with Scheduler(period=period, clock=VirtualClock()) as sched:
@@ -187,17 +182,53 @@ async def test_sleep_then_wait_ends_at_exactly_20_s_on_the_periodic_loop(period:
     assert marks == [15.0, 20.0]
 
 
-@pytest.mark.parametrize("period", AWKWARD_PERIODS)
-def test_tick_grid_times_are_exact(period: float) -> None:
-    grid = TickGrid(0.0, period)
-    times = [grid.next_after(0.0) for _ in range(round(20 / period))]
-    assert times[round(15 / period) - 1] == 15.0
-    assert times[-1] == 20.0
+@pytest.mark.parametrize("ticks_per_second", [50, 100, 60])
+@pytest.mark.xfail(
+    strict=True,
+    reason="the periodic loop computes anchor + k * period in floats, a hair off the grid at "
+    "some ticks (35 * 0.02 is above 0.7, 23 * (1 / 60) below 23 / 60): it passes, and this "
+    "marker goes, once Scheduler._periodic takes its tick times from a TickGrid",
+)
+async def test_every_tick_of_the_periodic_loop_is_exactly_on_the_grid(
+    ticks_per_second: int,
+) -> None:
+    # Tick k reads k / ticks_per_second exactly (the float nearest to it), so a sleep of a whole
+    # number of periods ends at its tick, never one late.
+    period = 1 / ticks_per_second
+    times: list[float] = []
+    woke: list[float] = []
+
+    async def body(ctx: Context) -> None:
+        for _ in range(3 * ticks_per_second):
+            await ctx.tick()
+            times.append(ctx.time)
+
+    async def sleeper(ctx: Context) -> None:
+        await ctx.sleep(23 / ticks_per_second)
+        woke.append(ctx.time)
+
+    async with Scheduler(period=period, clock=VirtualClock()) as sched:
+        sched.schedule(Command(sleeper, name="sleeper"))
+        await sched.schedule(Command(body, name="ticker")).wait()
+    # (the first tick shares time 0 with the start segment)
+    assert times == [k / ticks_per_second for k in range(len(times))]
+    assert woke == [23 / ticks_per_second]
 
 
-def test_tick_grid_skips_missed_ticks_and_keeps_the_phase() -> None:
+@pytest.mark.parametrize("ticks_per_second", [50, 100, 60])
+def test_tick_grid_times_are_exact(ticks_per_second: int) -> None:
+    grid = TickGrid(0.0, 1 / ticks_per_second)
+    ticks = range(1, 120 * ticks_per_second + 1)
+    assert [grid.at(k) for k in ticks] == [k / ticks_per_second for k in ticks]
+    assert grid.at(15 * ticks_per_second) == 15.0
+
+
+def test_tick_grid_finds_the_first_tick_after_a_time() -> None:
     grid = TickGrid(1.005, 0.01)
-    assert grid.next_after(1.005) == 1.015
-    assert grid.next_after(1.0999) == 1.105  # a slow tick: 1.025 ... 1.095 are skipped
-    assert grid.next_after(1.105) == 1.115  # on time again: the next one
-    assert grid.next_after(1.125) == 1.125  # exactly on a grid time: that one, not the next
+    assert grid.at(1) == 1.015
+    assert grid.first_after(1.0999) == 10  # a slow tick: the ones it missed are skipped
+    assert grid.at(10) == 1.105  # the phase is kept
+    assert grid.first_after(1.105) == 11  # exactly on a tick: the next one (not back to back)
+    assert grid.first_after(0.5) == 0  # before the anchor: the anchor
+    grid = TickGrid(0.0, 1 / 60)  # a time read off the grid: the tick after its own
+    assert all(grid.first_after(grid.at(k)) == k + 1 for k in range(7200))

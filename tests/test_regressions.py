@@ -717,6 +717,9 @@ async def _suspend_hold_and_resume(
 ) -> None:
     """Suspend ``worker`` (parked in a foreign await), let ``arrive`` complete that await while
     it is suspended, tick twice, and resume it with the resuming call's ``settle()``."""
+    # Parked in it, not on the way: a foreign await may pass a checkpoint of its own first
+    # (anyio's receive() does), which settle() does not wait for.
+    await anyio.wait_all_tasks_blocked()
     bumper = sched.schedule(_bumper())
     await sched.settle()
     assert worker.state is RunState.SUSPENDED

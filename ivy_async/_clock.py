@@ -48,12 +48,12 @@ class MonotonicClock:
 
 
 class VirtualClock:
-    """A clock whose time moves only by :meth:`advance`, and adds up exactly.
+    """A clock whose time moves only by `advance`, and adds up exactly.
 
     With ``Scheduler(clock=VirtualClock(), period=p)`` the scheduler's own loop advances it by
     ``p`` per tick and never sleeps in real time, so a two-minute match replays in milliseconds.
 
-    Time is kept as an exact fraction, and :meth:`now` is the float nearest to it. Each step is
+    Time is kept as an exact fraction, and `now()` is the float nearest to it. Each step is
     taken as the fraction that the float given stands for (``0.02`` is 1/50, ``1 / 60`` is 1/60;
     otherwise the shortest decimal that reads back as that float), so 750 advances of
     0.02 read exactly 15.0, where adding floats would read 14.999999999999769 and a
@@ -132,7 +132,7 @@ class TickGrid:
 
     In floats, the sum drifts (750 additions of 0.02 make 14.999999999999769) and even the
     product is a hair off at some ticks (``23 * (1 / 60)`` is below ``23 / 60``), which on a
-    :class:`VirtualClock` ends a ``ctx.sleep`` of a whole number of periods a tick late. Here
+    `VirtualClock` ends a ``ctx.sleep`` of a whole number of periods a tick late. Here
     tick ``k`` is the float nearest to the exact time.
 
     >>> grid = TickGrid(0.0, 1 / 60)
@@ -158,7 +158,7 @@ class TickGrid:
         return (self._anchor + k * self._period) / self._scale  # int / int: correctly rounded
 
     def first_after(self, now: float) -> int:
-        """The first tick whose time (as :meth:`at` gives it) is later than ``now``: where a
+        """The first tick whose time (as `at` gives it) is later than ``now``: where a
         loop that fell behind goes on, keeping the phase, never ticking back to back."""
         num, den = now.as_integer_ratio()
         # The first k with anchor + k * period > now, exactly (so no earlier float is later:

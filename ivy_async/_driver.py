@@ -195,9 +195,9 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
 
 
 class _Hold:
-    """What the run's end, or a resumption, pulls to wake a strand in :func:`_next_tick`.
+    """What the run's end, or a resumption, pulls to wake a strand in `_next_tick`.
 
-    It stands in :attr:`Strand.resume_event` (whose ``set()`` both call), so the strand reads as
+    It stands in `Strand.resume_event` (whose ``set()`` both call), so the strand reads as
     held to everyone who asks: it owes no slice until the tick releases it.
     """
 
@@ -221,7 +221,7 @@ def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
     instead of at the tick, and a value held for it would be dropped for the cancellation. The
     held result goes first; the body meets the pending cancellation at its next await. What
     must reach the strand before the tick, the run's end or another resumption, wakes it
-    through :class:`_Hold`; a cancellation from anywhere else is delivered after the tick.
+    through `_Hold`; a cancellation from anywhere else is delivered after the tick.
     """
     gate = strand.run._sched._gate
     released = False

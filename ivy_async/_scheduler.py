@@ -44,7 +44,7 @@ import anyio.lowlevel
 
 from ._arbiter import Arbiter, Verdict
 from ._bindings import Binding, wiring
-from ._clock import Clock, MonotonicClock
+from ._clock import Clock, MonotonicClock, TickGrid
 from ._command import Command, check_command
 from ._context import Context
 from ._current import Inside, closed, current_scheduler, inside, opened, scheduler_var
@@ -617,9 +617,11 @@ class Scheduler:
         period, clock = self._period, self._clock
         with self._loop_scope:
             try:
-                # Tick k is due at anchor + k * period: computed, never summed, so the grid does
-                # not drift (and virtual time lands exactly on it).
-                anchor = clock.now()
+                # Tick k is due at anchor + k * period, computed exactly (TickGrid): never
+                # summed, so the grid does not drift, nor multiplied in floats, which is a hair
+                # off at some ticks (23 * (1 / 60) < 23 / 60): virtual time lands exactly on
+                # the grid, and a sleep of a whole number of periods ends at its tick.
+                grid = TickGrid(clock.now(), period)
                 k = 0
                 while self._fatal is None:
                     await self._tick()
@@ -627,19 +629,18 @@ class Scheduler:
                         self._report_overrun(period)
                     k += 1
                     now = clock.now()
-                    late = now - (anchor + k * period)
+                    late = now - grid.at(k)
                     if late > 0:
                         # Keep the phase, skip the missed ticks: never run ticks back to back.
-                        skipped = math.ceil(late / period)
                         if late > period and self._tick_last <= period:
                             self._report_clock_step(late)  # not a slow tick: time jumped
-                        k += skipped
+                        k = grid.first_after(now)
                     elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
                         # The clock stepped back: waiting for the old grid would stall the loop
                         # for the size of the step. Start a new grid at the new time instead.
                         self._report_clock_step(late + period)
-                        anchor, k = now, 1
-                    await clock.sleep_until(anchor + k * period)
+                        grid, k = TickGrid(now, period), 1
+                    await clock.sleep_until(grid.at(k))
             except BaseException as exc:
                 if isinstance(exc, (Exception, self._cancelled_exc)):
                     raise

@@ -14,7 +14,7 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     report = json.loads(out.read_text())
     groups = {row["group"] for row in report["rows"]}
     assert {"busy coroutine", "busy built/utility", "mixed 10% busy / 90% sleeping"} <= groups
-    assert {"parked", "schedule()", "handover", "memory", "periodic loop"} <= groups
+    assert {"parked", "schedule()", "waiting line", "handover", "memory", "periodic loop"} <= groups
     assert {"stall watchdog"} <= groups
     # The periodic loop's error and the watchdog's cost (a difference of two timings) may be 0.
     differences = ("periodic loop", "stall watchdog")

@@ -24,8 +24,9 @@ _EXAMPLES_DIR = os.path.join(_PACKAGE_DIR, "examples") + os.sep
 def requirement_label(requirement: Hashable) -> str:
     """How a requirement is named in events, snapshots, traces, logs and NetworkTables.
 
-    A string is itself; an object with a string ``name`` attribute (a subsystem) is that name;
-    an object whose class has its own ``__repr__`` is that ``repr``. Anything else, a plain
+    A string is itself; an object with a string ``name`` attribute (a subsystem) is that name, and
+    one with a ``getName()`` method that returns a string (a commands2 subsystem) its registered
+    name; an object whose class has its own ``__repr__`` is that ``repr``. Anything else, a plain
     subsystem object whose ``repr`` would be a memory address, is its class name, numbered from
     the second object of that class: ``Elevator``, ``Elevator#2``. The number is given when an
     object is first labelled (in practice, when the first command requiring it is made) and
@@ -41,6 +42,14 @@ def requirement_label(requirement: Hashable) -> str:
     name = getattr(requirement, "name", None)
     if isinstance(name, str):
         return name
+    get_name = getattr(requirement, "getName", None)
+    if callable(get_name):
+        try:
+            name = get_name()
+        except Exception:  # a label must never fail: fall back to the rules below
+            name = None
+        if isinstance(name, str):
+            return name
     if type(requirement).__repr__ is not object.__repr__:
         return repr(requirement)
     return _numbered_label(requirement)

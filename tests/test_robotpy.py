@@ -445,3 +445,14 @@ async def test_the_fpga_clock_reads_wpilibs_timer_and_sleeps_on_it() -> None:
     assert clock.now() == pytest.approx(wpilib.Timer.getFPGATimestamp(), abs=0.5)
     with anyio.fail_after(5):
         await clock.sleep_until(clock.now() - 1.0)  # a deadline already past: no wait
+
+
+def test_a_commands2_subsystem_is_labelled_by_its_registered_name() -> None:
+    from ivy_async.events import requirement_label
+
+    class Elevator(commands2.Subsystem):
+        pass
+
+    elevator = Elevator()
+    elevator.setName("Left elevator")
+    assert requirement_label(elevator) == "Left elevator"

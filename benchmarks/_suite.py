@@ -500,10 +500,17 @@ def environment() -> dict[str, str]:
         "when": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "ivy_async": ivy_async.__version__,
     }
-    for module in ("anyio", "trio", "uvloop", "commands2"):
+    # The installed distributions' versions: anyio and commands2 have no __version__.
+    from importlib import metadata
+
+    for module, dist in (
+        ("anyio", "anyio"),
+        ("trio", "trio"),
+        ("uvloop", "uvloop"),
+        ("commands2", "robotpy-commands-v2"),
+    ):
         try:
-            mod = __import__(module)
-        except ModuleNotFoundError:
+            info[module] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
             continue
-        info[module] = str(getattr(mod, "__version__", "?"))
     return info

@@ -219,6 +219,13 @@ class Advance:
 
 
 @dataclass(frozen=True)
+class Jump:
+    """The clock steps by ``seconds`` (back when negative) without time passing, then a tick."""
+
+    seconds: float
+
+
+@dataclass(frozen=True)
 class Flag:
     index: int
     value: bool
@@ -247,7 +254,7 @@ class Shutdown:
     burst: tuple[Decision, ...]
 
 
-Op = Decision | CancelAll | Tick | Advance | Flag | Fire | Burst | Shutdown
+Op = Decision | CancelAll | Tick | Advance | Jump | Flag | Fire | Burst | Shutdown
 
 # -- strategies ----------------------------------------------------------------------------------
 
@@ -382,6 +389,7 @@ operations: st.SearchStrategy[Op] = st.one_of(
     _tick,
     _tick,
     st.builds(Advance, st.sampled_from([0.01, 0.03, 0.1])),
+    st.builds(Jump, st.sampled_from([-1.0, -0.02, 0.02, 1.0])),
     st.builds(Flag, st.integers(0, 1), st.booleans()),
     st.builds(Fire, st.integers(0, 1)),
     _burst,
@@ -425,6 +433,7 @@ suspension_operations: st.SearchStrategy[Op] = st.one_of(
     _tick,
     _tick,
     st.builds(Advance, st.sampled_from([0.01, 0.03, 0.1])),
+    st.builds(Jump, st.sampled_from([-1.0, -0.02, 0.02, 1.0])),
     st.builds(Flag, st.integers(0, 1), st.booleans()),
     st.builds(Fire, st.integers(0, 1)),
     st.builds(Burst, st.lists(_s_decisions, min_size=2, max_size=4).map(tuple)),
@@ -514,7 +523,7 @@ class World:
     """The scenario's model, its instruments and its checks."""
 
     def __init__(self) -> None:
-        self.clock = VirtualClock()
+        self.clock = SteppingClock()
         self.sched: Scheduler | None = None
         self.segment = 0
         self.recs: list[Rec] = []
@@ -1450,6 +1459,10 @@ async def apply(world: World, op: Op, where: str) -> None:
     elif isinstance(op, Advance):
         world.clock.advance(op.seconds)
         await sched.tick()
+    elif isinstance(op, Jump):
+        world.clock.jump(op.seconds)
+        hypothesis.event("the clock stepped back" if op.seconds < 0 else "the clock jumped ahead")
+        await sched.tick()
     elif isinstance(op, Flag):
         world.flags[op.index] = op.value
     elif isinstance(op, Fire):
@@ -1535,6 +1548,26 @@ async def run_segment(world: World, ops: list[Op], start: int) -> int:
     world.check_after_shutdown(sched, f"after shutdown at step {index - 1}")
     world.assert_clean(f"shutdown at step {index - 1}")
     return index
+
+
+class SteppingClock:
+    """A virtual clock that can also step, back or ahead, the way a robot's clock may."""
+
+    def __init__(self) -> None:
+        self.inner = VirtualClock()
+        self.offset = 0.0
+
+    def now(self) -> float:
+        return self.inner.now() + self.offset
+
+    def advance(self, seconds: float) -> None:
+        self.inner.advance(seconds)
+
+    def jump(self, seconds: float) -> None:
+        self.offset += seconds
+
+    async def sleep_until(self, deadline: float) -> None:
+        await self.inner.sleep_until(deadline - self.offset)
 
 
 class Interrupt(BaseException):

@@ -1,4 +1,7 @@
-"""SPEC §4–5: the decision table, atomic acquisition, one live run, the waiting line."""
+"""Arbitration: the decision table, atomic acquisition, one live run, the waiting line.
+
+The rules these tests check: docs/arbitration.md.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 # mypy: disable-error-code="arg-type, dict-item, list-item"
-"""Bad input fails at once, with the right error type and a message naming the value (SPEC §13).
+"""Bad input fails at once, with the right error type and a message naming the value.
 
 One table of synchronous misuses (constructors, builders, compositions, utilities, the scheduler's
 own options), then the misuses that need a running (or stopped) scheduler or a body. Every case

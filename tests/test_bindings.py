@@ -1,4 +1,7 @@
-"""SPEC §12 (bindings) and §8 step 1: edges, actions, combinators, debounce, removal, scope."""
+"""Bindings, polled at step 1 of the tick: edges, actions, combinators, debounce, removal, scope.
+
+The rules these tests check: docs/bindings.md.
+"""
 
 from __future__ import annotations
 

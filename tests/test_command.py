@@ -1,4 +1,7 @@
-"""SPEC §1–2: commands are immutable values; the builder, the decorator and the class API."""
+"""Commands: commands are immutable values; the builder, the decorator and the class API.
+
+The rules these tests check: docs/commands.md.
+"""
 
 from __future__ import annotations
 

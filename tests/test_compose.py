@@ -1,4 +1,7 @@
-"""SPEC §10: sequential, parallel, race, deadline, repeat and loop, on both implementations."""
+"""Compositions: sequential, parallel, race, deadline, repeat and loop, on both implementations.
+
+The rules these tests check: docs/compositions.md.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""SPEC §12 (default commands) and §8 step 2: idle → scheduled, taken → ended or suspended, back."""
+"""Default commands (step 2 of the tick): idle → scheduled, taken → ended or suspended, back.
+
+The rules these tests check: docs/bindings.md.
+"""
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """Hangs and misbehaviour: what the scheduler does when user code does not play along.
 
-SPEC §7: hooks are bounded in time (a hook that hangs is abandoned after ``hook_timeout``, the
-failure is reported, and the requirements are released anyway). SPEC §9: an overrun tick is
-reported with the slices that took longest. SPEC §14: leaving ``async with Scheduler()`` by outside
+Hooks are bounded in time (a hook that hangs is abandoned after ``hook_timeout``, the
+failure is reported, and the requirements are released anyway). An overrun tick is
+reported with the slices that took longest. Leaving ``async with Scheduler()`` by outside
 cancellation still ends everything.
 
 These tests use real time where the behaviour is about real time (the hook bound, the overrun
@@ -367,6 +367,6 @@ def test_ivy_async_survives_every_fault_of_the_commands2_comparison() -> None:
     ]
     assert failed == []
     group = reports["parallel_child_execute"]
-    # The group fails as one: its siblings end with it (SPEC §10), unlike commands2's.
+    # The group fails as one: its siblings end with it, unlike commands2's.
     assert not group["sibling_before_executes_next_run"]
     assert not group["sibling_after_executes_next_run"]

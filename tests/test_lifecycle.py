@@ -1,4 +1,7 @@
-"""SPEC §7–8: ends, handover, re-entrancy, the tick and errors inside commands."""
+"""The life of a run: ends, handover, re-entrancy, the tick and errors inside commands.
+
+The rules these tests check: docs/reliability.md, docs/checkpoints.md.
+"""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """Random schedule/cancel/tick sequences against a small model of the decision table.
 
 The model knows which runs are RUNNING and what they hold, predicts each ``schedule`` verdict from
-SPEC §4, and the instruments in the command bodies check the invariants as the runs execute:
+the decision table (docs/arbitration.md), and the instruments in the command bodies check the
+invariants as the runs execute:
 exclusive ownership while executing, nothing executed while suspended, and exactly one terminal
 end per started run.
 """

@@ -214,7 +214,7 @@ async def test_tick_waits_for_a_childs_async_end_hook_and_the_hand_off_after_it(
 ) -> None:
     # sequential(a, b): a ends at the first tick and its async end hook awaits. The tick used
     # to return while that hook was still running (it looked like a foreign await of the
-    # composition's body), so b did not start in the tick in which a ended (SPEC §10).
+    # composition's body), so b did not start in the tick in which a ended.
     log: list[str] = []
 
     async def a_body(ctx: Context) -> None:

@@ -1,4 +1,7 @@
-"""SPEC §14: leaving ``async with Scheduler()`` ends everything, whatever the way out."""
+"""Shutdown: leaving ``async with Scheduler()`` ends everything, whatever the way out.
+
+The rules these tests check: docs/reliability.md.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Stateful property suite: nothing is ever lost (SPEC §3-7, §10, §13, §14).
+"""Stateful property suite: nothing is ever lost (docs/reliability.md).
 
 Hypothesis generates a *scenario*, a list of operations: schedule a command drawn from a small
 space of shapes (requirements, priority, behaviours; a body script, a built lifecycle or a
@@ -20,9 +20,9 @@ its own:
   after its ``finally`` blocks, and one ``end(SUSPENDED)`` per suspension, followed by
   ``on_resume`` before it continues; a run or child that never started gets no hooks;
 - at each decision made by the scenario itself the states of *all* runs are predicted exactly
-  from SPEC §4-5 (verdict, who is interrupted or suspended, which waiters go, by priority then
-  arrival); decisions made from bodies and hooks are checked for their verdict; each resumption is
-  checked against the waiting line at that instant;
+  from the rules of docs/arbitration.md (verdict, who is interrupted or suspended, which waiters
+  go, by priority then arrival); decisions made from bodies and hooks are checked for their
+  verdict; each resumption is checked against the waiting line at that instant;
 - after every step (once settled) ownership is exclusive, no waiter could go, the scheduler's own
   tables agree, and a fresh probe command still runs (the scheduler survived the fault);
 - after every shutdown every run is terminal, nothing started or resumed during it, every
@@ -331,7 +331,7 @@ def _compositions(
     used: frozenset[str] = frozenset()
     for _ in range(count):
         child = draw(child_specs)
-        if kind in ("par", "race", "deadline"):  # SPEC §10: children may not share
+        if kind in ("par", "race", "deadline"):  # children may not share
             child = dataclasses.replace(child, requires=child.requires - used)
             used |= child.requires
         children.append(child)
@@ -1287,7 +1287,7 @@ class World:
             self.fail(f"{where}: cancel({rec}) left it {run.state.name}")
 
     def serve(self, expected: dict[Rec, RunState], exclude: set[Rec]) -> None:
-        """SPEC §5 on the predicted states: waiters by priority then arrival, all-or-nothing."""
+        """The waiting line on the predicted states: by priority then arrival, all-or-nothing."""
         held: set[str] = set()
         for rec, state in expected.items():
             if state is RunState.RUNNING:

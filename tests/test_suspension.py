@@ -1,4 +1,4 @@
-"""SPEC §6: a suspended run executes no code at all until it resumes."""
+"""Suspension (docs/checkpoints.md): a suspended run executes no code at all until it resumes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""SPEC §9: every timer reads the scheduler clock; the periodic loop keeps its rate."""
+"""Time: every timer reads the scheduler clock; the periodic loop keeps its rate.
+
+The rules these tests check: docs/checkpoints.md.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""SPEC §11: utilities and decorator methods."""
+"""Utilities (docs/utilities.md): utilities and decorator methods."""
 
 from __future__ import annotations
 

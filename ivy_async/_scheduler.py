@@ -278,8 +278,7 @@ class Scheduler:
                 f"Scheduler.{what}: the scheduler {state}; use it inside "
                 "`async with Scheduler() as sched:`"
             )
-        if threading.get_ident() != self._thread:
-            raise self._wrong_thread(what)
+        self._check_thread(what)
         if self.events._delivering:
             raise reentry_error(what)
 
@@ -304,7 +303,7 @@ class Scheduler:
         try:
             now = self._clock.now()
         except BaseException as exc:
-            if isinstance(exc, (Exception, self._cancelled_exc)):
+            if not self._stops_program(exc):
                 raise
             self._abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
             return self._last_time
@@ -574,7 +573,7 @@ class Scheduler:
                     try:
                         hook()
                     except BaseException as exc:
-                        if isinstance(exc, (Exception, self._cancelled_exc)):
+                        if not self._stops_program(exc):
                             raise
                         self._abort(exc)
             finally:
@@ -642,7 +641,7 @@ class Scheduler:
                         grid, k = TickGrid(now, period), 1
                     await clock.sleep_until(grid.at(k))
             except BaseException as exc:
-                if isinstance(exc, (Exception, self._cancelled_exc)):
+                if not self._stops_program(exc):
                     raise
                 self._abort(exc)  # a clock or user code in the tick raised it: stop the program
 
@@ -967,6 +966,10 @@ class Scheduler:
         self._fail(run, exc)
         if not isinstance(exc, Exception):
             self._abort(exc)
+
+    def _stops_program(self, exc: BaseException) -> bool:
+        """A KeyboardInterrupt, SystemExit...: not a failure, nor the backend's cancellation."""
+        return not isinstance(exc, (Exception, self._cancelled_exc))
 
     def _abort(self, exc: BaseException, run: Run | None = None) -> None:
         """``exc`` (``KeyboardInterrupt``, ``SystemExit``...) was raised in user code: stop.

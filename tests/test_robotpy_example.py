@@ -15,7 +15,6 @@ import importlib.util
 import os
 import subprocess
 import sys
-import threading
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -31,11 +30,10 @@ from wpilib.simulation import (  # noqa: E402
     DriverStationSim,
     PWMSim,
     XboxControllerSim,
-    pauseTiming,
-    restartTiming,
-    resumeTiming,
     stepTiming,
 )
+
+from .robot_loop import competing  # noqa: E402
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "robotpy_robot.py"
 
@@ -82,33 +80,15 @@ def match(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Match]:
     monkeypatch.chdir(tmp_path)  # NetworkTables writes its persistent file here
     example = _load_example()
     commands2.CommandScheduler.resetInstance()  # the example's commands2 parts register there
-    pauseTiming()
-    restartTiming()
-    robot = example.Robot()
-    failure: list[BaseException] = []
-
-    def competition() -> None:
-        try:
-            robot.startCompetition()
-        except BaseException as exc:  # pragma: no cover - reported by the assertion below
-            failure.append(exc)
-
-    thread = threading.Thread(target=competition, name="robot loop", daemon=True)
-    thread.start()
-    stepTiming(0.02)  # robotInit and the first disabled loop
     try:
-        yield Match(robot)
+        with competing(example.Robot) as robot:
+            stepTiming(0.02)  # robotInit and the first disabled loop
+            yield Match(robot)
     finally:
-        robot.endCompetition()
-        stepTiming(0.04)
-        thread.join(timeout=10)
-        resumeTiming()
         DriverStationSim.setEnabled(False)
         DriverStationSim.notifyNewData()
         commands2.CommandScheduler.resetInstance()
         sys.modules.pop("robotpy_robot", None)
-    assert not thread.is_alive(), "the robot loop did not stop"
-    assert failure == []
     assert robot.scheduler.closed  # startCompetition closed the scheduler: every run ended
 
 

@@ -7,7 +7,6 @@ so every loop is deterministic. The driver station is set through ``DriverStatio
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -17,9 +16,6 @@ pytest.importorskip("commands2")
 import commands2
 from wpilib.simulation import (
     DriverStationSim,
-    pauseTiming,
-    restartTiming,
-    resumeTiming,
     stepTiming,
 )
 
@@ -35,6 +31,8 @@ from ivy_async import (
     command,
 )
 from ivy_async.robotpy import IvyRobot, ignoring_disable
+
+from .robot_loop import competing
 
 pytestmark = pytest.mark.timeout(120, method="thread")  # stepTiming blocks in C
 
@@ -55,31 +53,13 @@ def running(robot_class: type[IvyRobot]) -> Iterator[IvyRobot]:
     """Start ``robot_class`` disabled; after the block, end the match and check it stopped."""
     commands2.CommandScheduler.resetInstance()
     set_mode(enabled=False)
-    pauseTiming()
-    restartTiming()
-    robot = robot_class()
-    failure: list[BaseException] = []
-
-    def competition() -> None:
-        try:
-            robot.startCompetition()
-        except BaseException as exc:  # pragma: no cover - reported by the assertion below
-            failure.append(exc)
-
-    thread = threading.Thread(target=competition, name="robot loop", daemon=True)
-    thread.start()
-    loops(1)  # robotInit and the first loop
     try:
-        yield robot
+        with competing(robot_class) as robot:
+            loops(1)  # robotInit and the first loop
+            yield robot
     finally:
-        robot.endCompetition()
-        stepTiming(0.04)
-        thread.join(timeout=10)
-        resumeTiming()
         set_mode(enabled=False)
         commands2.CommandScheduler.resetInstance()
-    assert not thread.is_alive(), "the robot loop did not stop"
-    assert failure == []
     assert robot.scheduler.closed
 
 

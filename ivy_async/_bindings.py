@@ -324,7 +324,7 @@ class _Source(Binding):
                 return False
             if not self._failing:
                 self._failing = True
-                self._wiring._report(self, exc)
+                self._wiring._report(self._name, self._bound_at, exc)
             return False
         if self._failing:
             self._failing = False
@@ -513,11 +513,11 @@ class Wiring:
         """A predicate raised ``exc`` (Ctrl+C, say): the scheduler stops the program."""
         self._sched._abort(exc)
 
-    def _report(self, binding: Binding, exc: BaseException) -> None:
-        where = getattr(binding, "_bound_at", "?")
+    def _report(self, name: str, where: str, exc: BaseException) -> None:
+        """The predicate of binding ``name`` (bound at ``where``) raised ``exc``: log it once."""
         logger.error(
             "binding %r (bound at %s) raised %s: %s; it reads as False until it stops raising",
-            binding._name,
+            name,
             where,
             type(exc).__name__,
             exc,

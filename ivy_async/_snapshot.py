@@ -9,18 +9,20 @@ compared, printed or sent to a dashboard while the scheduler moves on.
 Children of a run are read from its *frames* (``run._frames``: the activations running inline in
 it, for ``ctx.run`` and compositions), nested by the frame each runs inside (``parent``). A step
 program that runs children of its own that are not frames may expose them with an optional
-``children()`` method returning activations; the snapshot then shows them nested under that
-frame. Nothing else about compositions is assumed.
+``children()`` method returning activations (the `HasChildren` protocol); the snapshot then
+shows them nested under that frame. Nothing else about compositions is assumed.
 """
 
 from __future__ import annotations
 
 from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ._enums import RunState
 from ._events import requirement_label
+from ._protocols import HasChildren
+from ._validate import callable_name
 
 if TYPE_CHECKING:
     from ._arbiter import Arbiter
@@ -255,23 +257,22 @@ def _nested(
 
 
 def _program_children(activation: Activation, depth: int) -> tuple[FrameSnapshot, ...] | None:
-    children = getattr(activation.program, "children", None)
-    if not callable(children) or depth >= _MAX_DEPTH:
+    program = activation.program
+    if not isinstance(program, HasChildren) or depth >= _MAX_DEPTH:
         return None
     try:
-        found: Iterable[Any] = children()
-        return tuple(_frame(child, depth + 1) for child in found)
+        return tuple(_frame(child, depth + 1) for child in program.children())
     except Exception:  # a debugging aid must not fail because a composition is mid-change
         return None
 
 
 def _frame_name(activation: Activation) -> str:
-    command = getattr(activation, "command", None)
-    name = getattr(command, "name", None)
-    if not isinstance(name, str):
-        body = getattr(activation, "body", None)
-        name = getattr(body, "__name__", None) or type(activation.program).__name__
-    return str(name)
+    command = activation.command
+    if command is not None:
+        return command.name
+    if activation.body is not None:
+        return callable_name(activation.body, "<lambda>")
+    return type(activation.program).__name__
 
 
 def _frame(activation: Activation, depth: int) -> FrameSnapshot:

@@ -47,8 +47,6 @@ LONG_DEFINITIONS: frozenset[Key] = frozenset(
         ("_command.py", "Command"),  # the builder and the class API share one class for now
         ("_driver.py", "drive"),  # the driver loop is moving into the backends package
         ("examples/demo.py", "build_commands"),  # the demo's commands, one after the other
-        ("trace.py", "TraceRecorder"),
-        ("trace.py", "render_timeline"),
     }
 )
 

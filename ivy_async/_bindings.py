@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Literal
 from ._command import check_command
 from ._enums import Edge, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError, RequirementError
+from ._protocols import Named
 from ._validate import callable_name, check_callable, check_seconds, user_location
 
 if TYPE_CHECKING:
@@ -310,7 +311,9 @@ class _Source(Binding):
     __slots__ = ("_bound_at", "_pred")
 
     def __init__(self, wiring: Wiring, pred: Callable[[], object], owners: tuple[Run, ...]) -> None:
-        name = callable_name(pred, "") or getattr(pred, "name", "") or "predicate"
+        name = (
+            callable_name(pred, "") or (pred.name if isinstance(pred, Named) else "") or "predicate"
+        )
         super().__init__(wiring, str(name), owners)
         self._pred = pred
         self._bound_at = user_location()

@@ -1,19 +1,23 @@
 """Protocols shared across floors: what one part of the package may ask of another's objects.
 
 A protocol here names an optional capability that several classes have, so the code that uses
-it states what it expects instead of probing with ``getattr``. Only names and annotations live
-here; it imports nothing above the lowest floor at run time.
+it states what it expects instead of probing with ``getattr``; `ClosedOnExit` is the one
+``with`` block that several recorders and publishers share. It imports nothing of the package
+at run time.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from types import TracebackType
+from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
 
 if TYPE_CHECKING:
     from ._command import Activation
 
-__all__ = ["HasChildren"]
+__all__ = ["ClosedOnExit", "HasChildren", "Named"]
+
+_C = TypeVar("_C", bound="ClosedOnExit")
 
 
 @runtime_checkable
@@ -28,3 +32,31 @@ class HasChildren(Protocol):
     def children(self) -> Iterable[Activation]:
         """The activations of the children running now (outermost first)."""
         ...
+
+
+@runtime_checkable
+class Named(Protocol):
+    """Something with a readable ``name`` (a gamepad predicate, an axis, a binding)."""
+
+    name: str
+
+
+class ClosedOnExit:
+    """A base for objects that can be a ``with`` block: leaving it calls ``close()``."""
+
+    __slots__ = ()
+
+    def close(self) -> None:
+        """Stop (each subclass says what that means)."""
+        raise NotImplementedError
+
+    def __enter__(self: _C) -> _C:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -169,7 +169,7 @@ class NTPublisher(Mirror):
         return self._nt._table
 
     def __repr__(self) -> str:
-        state = "closed" if self._closed else "open"
+        state = "closed" if self.closed else "open"
         return f"<NTPublisher {self.table!r} {state}>"
 
 
@@ -298,7 +298,7 @@ class WpilogWriter(Mirror):
         return self._path
 
     def __repr__(self) -> str:
-        state = "closed" if self._closed else "open"
+        state = "closed" if self.closed else "open"
         return f"<WpilogWriter {str(self._path)!r} {state}>"
 
 

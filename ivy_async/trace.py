@@ -38,7 +38,6 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from ._chrome import COMMANDS_PID as COMMANDS_PID  # the track groups, for readers of a trace
@@ -62,6 +61,7 @@ from ._events import (
     TickOverrun,
     requirement_label,
 )
+from ._protocols import ClosedOnExit
 
 if TYPE_CHECKING:
     from ._command import Activation
@@ -87,7 +87,7 @@ class _RunTrack:
         self.watcher: Callable[[Activation, bool], None] | None = None
 
 
-class TraceRecorder:
+class TraceRecorder(ClosedOnExit):
     """Subscribes to a scheduler's events and keeps them as Chrome trace events.
 
     Recording starts at construction and stops at [`close`][ivy_async.trace.TraceRecorder.close] (or
@@ -112,17 +112,6 @@ class TraceRecorder:
     def close(self) -> None:
         """Stop recording (what was recorded stays available)."""
         self._unsubscribe()
-
-    def __enter__(self) -> TraceRecorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _on_event(self, event: Event) -> None:
         self._last_time = max(self._last_time, event.time)

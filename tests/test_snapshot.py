@@ -188,3 +188,11 @@ async def test_a_step_program_may_expose_its_children(sched: Scheduler) -> None:
     await sched.settle()
     (run,) = sched.snapshot().running
     assert run.children == (FrameSnapshot("spin up"),)
+
+
+def test_the_composition_programs_have_the_children_protocol() -> None:
+    from ivy_async._protocols import HasChildren
+    from ivy_async._steps import GroupProgram, SequenceProgram
+
+    programs: tuple[type[HasChildren], ...] = (SequenceProgram, GroupProgram)  # checked by mypy
+    assert all(issubclass(program, HasChildren) for program in programs)

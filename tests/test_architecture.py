@@ -304,7 +304,9 @@ def problems(
 ) -> list[str]:
     """What ``check`` finds in ``sources`` that ``allowed`` does not excuse, and the entries of
     ``allowed`` (the list named ``listed``) that excuse nothing any more."""
-    violations = [v for path, tree in sources for v in check(path, tree)]
+    violations = sorted(
+        (v for path, tree in sources for v in check(path, tree)), key=lambda v: (v.path, v.line)
+    )
     found = {v.key for v in violations}
     report = [str(v) for v in violations if v.key not in allowed]
     report += [

@@ -142,7 +142,7 @@ def tables(sched: Scheduler) -> dict[str, int]:
         "live": len(sched._live),
         "step_active": len(sched._step_active),
         "jobs": len(sched._jobs),
-        "quiet_events": len(sched._quiet_events),
+        "quiet_events": sched._ledger.statistics().waiters,
         **arbiter.table_sizes(),
         # The heap keeps cancelled entries until it compacts (bounded); count both.
         "timer_heap": timers["timers"],

@@ -215,9 +215,8 @@ class Group:
             return
         self.signalled = True
         root = self.root
-        if not root.counted and root.resume_event is None:
-            root.counted = True
-            self.sched._busy += 1
+        if root.resume_event is None:
+            self.sched._ledger.owe_slice(root)
         self.wake.set()
 
     def _quiet(self) -> bool:
@@ -277,9 +276,8 @@ class Group:
         scope = self.scopes[i]
         assert strand is not None
         assert scope is not None
-        if not strand.counted and strand.resume_event is None:
-            strand.counted = True  # its unwinding slice is owed in this tick
-            self.sched._busy += 1
+        if strand.resume_event is None:
+            self.sched._ledger.owe_slice(strand)  # its unwinding slice is owed in this tick
         scope.cancel()
 
     # -- the tree of groups in one run -----------------------------------------------------------
@@ -325,8 +323,7 @@ class Group:
             self.next += 1
             run = self.run_
             strand = _ChildStrand(run, self, i)
-            strand.counted = True  # its start segment, like a root's
-            self.sched._busy += 1
+            self.sched._ledger.owe_slice(strand)  # its start segment, like a root's
             run._strands.append(strand)
             self.strands[i] = strand
             scope = self.scopes[i] = anyio.CancelScope()
@@ -371,9 +368,7 @@ class Group:
             with scope:
                 await drive(strand, self._child(strand))
         finally:
-            if strand.counted:  # pragma: no cover - the driver un-counts on every exit
-                strand.counted = False
-                self.sched._slice_done()
+            self.sched._ledger.pay_slice(strand)  # (the driver has paid it on every exit)
             if strand in run._strands:
                 run._strands.remove(strand)
             self.live -= 1

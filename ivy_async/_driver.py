@@ -18,7 +18,7 @@ Invariants
 ----------
 - ``strand.executing`` is true exactly while body code of this strand runs.
 - A strand is *counted* when a tick (or a start) has released it and is waiting for its slice;
-  the driver un-counts it exactly once, when the slice ends (yield, return or raise).
+  the driver pays it to the ledger exactly once, when the slice ends (yield, return or raise).
 - While the run is suspended, nothing is sent or thrown into the body.
 - The wait for resumption is shielded (trio's cancel-scope stack demands the body's own scopes be
   left alone); ending a suspended run wakes the wait, and the driver delivers the cancellation to
@@ -89,6 +89,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     shared_gate = gate.bind() == "asyncio"
     slow = sched._slow_threshold
     watch = sched._watch  # the stall watchdog reads what the loop executes from this record
+    ledger = sched._ledger
     clock = perf_counter
     send: Any = None
     error: BaseException | None = None
@@ -113,11 +114,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             if elapsed > slow:
                 sched._note_slow_slice(run, elapsed)
             if strand.counted:
-                strand.counted = False
-                if sched._busy > 1:  # _slice_done() without the call, unless it is the last
-                    sched._busy -= 1
-                else:
-                    sched._slice_done()
+                ledger.pay_slice(strand)
             if run._suspend_when_quiet and not run._executing:
                 run._suspend_when_quiet = False
                 sched._run_quiet(run)
@@ -151,9 +148,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 error = exc
         while run._paused:
             # Woken while suspended: hold (send, error) and execute nothing until resumed.
-            if strand.counted:
-                strand.counted = False
-                sched._slice_done()
+            ledger.pay_slice(strand)
             strand.resume_event = event = anyio.Event()
             with anyio.CancelScope(shield=True):
                 yield from event.wait().__await__()
@@ -170,9 +165,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # resumption; it is accounted for once this strand is parked at the gate again (and
             # again after each further resumption that wakes it there before the tick).
             while True:
-                if strand.counted:
-                    strand.counted = False
-                    sched._slice_done()
+                ledger.pay_slice(strand)
                 try:
                     released = yield from _next_tick(strand)
                 except BaseException as exc:  # pragma: no cover - a shielded park raises nothing
@@ -180,9 +173,8 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                     break
                 if released or run._paused or not run.state.live:
                     break
-            if strand.hook_owed and not strand.hook_counted and not run._paused:
-                strand.hook_counted = True  # the held hook goes on: owed again
-                sched._busy += 1
+            if strand.hook_owed and not run._paused:
+                ledger.owe_hook(strand)  # the held hook goes on: owed again
         if run.state is not _RUNNING and not run.state.live:
             tail = run._hook_tail
             if tail is not None:

@@ -13,10 +13,10 @@ programs (built commands, the synchronous utilities) have no task: the tick call
 
 Invariants (true between any two lines of user code)
 ----------------------------------------------------
-- ``_busy`` counts the work still owed before the scheduler is quiet: queued jobs, slices a tick
-  released that have not reached their next await, start segments not yet at their first await,
-  displaced runs not yet stopped, async hooks not yet returned. ``settle()`` and the tick wait for
-  it to reach zero; foreign awaits are never counted, so neither ever waits for them.
+- The ledger (`Ledger`) counts the work still owed before the scheduler is quiet: queued jobs,
+  slices a tick released that have not reached their next await, start segments not yet at their
+  first await, displaced runs not yet stopped, async hooks not yet returned. ``settle()`` and the
+  tick wait for it to reach zero; foreign awaits are never counted, so neither ever waits for them.
 - A run's state is decided before any of its consequences run; once terminal it is off
   ``_live`` (so scheduling its command again makes a new run) and holds nothing.
 - A RUNNING run does not begin or resume until every run it displaced has stopped
@@ -73,6 +73,7 @@ from ._events import (
     TickOverrun,
     reentry_error,
 )
+from ._ledger import Ledger
 from ._park import TickGate, Timers, current_backend
 from ._run import Run
 from ._sigint import guard_trio_sigint
@@ -155,9 +156,7 @@ class Scheduler:
         self._timers = Timers()
         self._step_active: dict[Run, None] = {}
         self._jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
-        self._busy = 0
-        self._quiet_events: list[anyio.Event] = []
-        self._body_settlers: list[tuple[Strand, anyio.Event, bool]] = []
+        self._ledger = Ledger()
         self._reactor_idle: anyio.Event | None = None
         self._freed: list[Hashable] = []
         self._in_step = False
@@ -263,13 +262,12 @@ class Scheduler:
         if self._loop_scope is not None:
             self._loop_scope.cancel()
         self._cancel_everything()
+        ledger = self._ledger
         while True:
             self._drain_jobs()
-            if self._busy == 0:
+            if ledger.owed == 0:
                 break
-            event = anyio.Event()
-            self._quiet_events.append(event)
-            await event.wait()
+            await ledger.next_quiet()
 
     def _check_open(self, what: str) -> None:
         if not self._open:
@@ -459,7 +457,7 @@ class Scheduler:
             suspended=suspended,
             queued=queued,
             held=len(self._arbiter.owner),
-            owed=self._busy,
+            owed=self._ledger.owed,
             stepped=len(self._step_active),
             parked=len(self._gate),
             sleeping=tables["timers"],
@@ -494,7 +492,7 @@ class Scheduler:
         self._host_calls += 1
         try:
             self._serve_freed()
-            if not await self._quiet():
+            if not await self._ledger.quiet():
                 await anyio.lowlevel.checkpoint()
         finally:
             self._host_calls -= 1
@@ -503,31 +501,9 @@ class Scheduler:
         self._raise_failure()
 
     async def _settle_inside(self, strand: Strand) -> None:
-        """``settle()`` from a body: wait for every effect but this very slice.
-
-        The slice cannot end while it waits, so its count is set aside first (the driver must not
-        pay it as the wait goes by: on trio that woke the very wait it was about to block on).
-        When everything else is quiet, the slice is owed again before it wakes, so a host's
-        ``settle()`` or tick waits for the rest of it.
-        """
-        owed = strand.counted
-        if owed:
-            strand.counted = False
-            self._busy -= 1
-        self._serve_freed()
-        if not self._busy:
-            if owed:
-                strand.counted = True
-                self._busy += 1
-            return
-        entry = (strand, anyio.Event(), owed)
-        self._body_settlers.append(entry)
-        try:
-            await entry[1].wait()
-        finally:
-            if entry in self._body_settlers:  # ended while it waited: nothing to owe
-                self._body_settlers.remove(entry)
-        self._raise_failure()
+        """``settle()`` from a body: wait for every effect but this very slice (see `Ledger`)."""
+        if await self._ledger.settle_inside(strand, self._serve_freed):
+            self._raise_failure()
 
     async def tick(self) -> None:
         """One tick: bindings, defaults, release parked runs, wait for their slices."""
@@ -579,7 +555,7 @@ class Scheduler:
             finally:
                 record.leave(held)
             self._serve_freed()
-            yielded = await self._quiet()  # start segments of runs started so far
+            yielded = await self._ledger.quiet()  # start segments of runs started so far
             self._in_step = True
             try:
                 now = self.time
@@ -587,17 +563,18 @@ class Scheduler:
                 held = record.enter("wait_until predicates", None)
                 try:
                     # One count at a time: each release has already marked its strands counted.
-                    self._busy += self._gate.release()
-                    self._busy += self._timers.release_due(now, due)
-                    self._busy += self._timers.poll_predicates()
+                    ledger = self._ledger
+                    ledger.owe(self._gate.release())
+                    ledger.owe(self._timers.release_due(now, due))
+                    ledger.owe(self._timers.poll_predicates())
                 finally:
                     record.leave(held)
                 self._step_programs(due)
-                yielded = await self._quiet() or yielded
+                yielded = await self._ledger.quiet() or yielded
             finally:
                 self._in_step = False
             self._serve_freed()
-            yielded = await self._quiet() or yielded
+            yielded = await self._ledger.quiet() or yielded
             if not yielded:
                 await anyio.lowlevel.checkpoint()
         finally:
@@ -730,52 +707,17 @@ class Scheduler:
         if run.state is RunState.RUNNING and not run._paused:
             run._timer = self._timers.wake_run_at(run, run._wake_at)
 
-    # -- quiet -----------------------------------------------------------------------------------
-
-    async def _quiet(self) -> bool:
-        """Wait until nothing is owed; True if it had to wait."""
-        if not self._busy:
-            return False
-        while self._busy:
-            event = anyio.Event()
-            self._quiet_events.append(event)
-            await event.wait()
-        return True
-
-    def _slice_done(self) -> None:
-        self._busy -= 1
-        if not self._busy:
-            if self._body_settlers:
-                # Bodies waiting in settle() go on first, their slices owed again: whoever else
-                # waits for quiet waits for those slices to reach their next await.
-                settlers, self._body_settlers = self._body_settlers, []
-                for strand, event, owed in settlers:
-                    if owed:
-                        strand.counted = True
-                        self._busy += 1
-                    event.set()
-                if self._busy:
-                    return
-            if self._quiet_events:
-                events, self._quiet_events = self._quiet_events, []
-                for event in events:
-                    event.set()
-            if self._fatal is not None:
-                self._interrupt_host()
-
     # -- jobs ------------------------------------------------------------------------------------
 
     def _enqueue(self, job: Job, *args: Any) -> None:
         self._jobs.append((job, args))
-        self._busy += 1
+        self._ledger.owe()  # paid when the job has run (_drain_jobs)
         idle = self._reactor_idle
         if idle is not None:
             self._reactor_idle = None
             idle.set()
-        elif self._closing and self._quiet_events:
-            events, self._quiet_events = self._quiet_events, []
-            for event in events:
-                event.set()
+        elif self._closing:
+            self._ledger.nudge()  # the shutdown drains the jobs itself
 
     def _drain_jobs(self) -> None:
         jobs = self._jobs
@@ -791,7 +733,7 @@ class Scheduler:
                     raise
                 self._abort(exc)
             finally:
-                self._slice_done()
+                self._ledger.pay()
 
     async def _reactor(self) -> None:
         while True:
@@ -841,16 +783,15 @@ class Scheduler:
             return
         if not run._draining:
             run._draining = True
-            self._busy += 1
+            self._ledger.owe()  # paid when it has stopped (_stopped)
         if run._activation is not None and run._activation.program is not None:
             self._step_active.pop(run, None)
             if run._timer is not None:
                 self._timers.cancel(run._timer)
                 run._timer = None
+        ledger = self._ledger
         for strand in run._strands:
-            if strand.hook_counted:  # a suspended run owes nothing (see _await_hook)
-                strand.hook_counted = False
-                self._slice_done()
+            ledger.pay_hook(strand)  # a suspended run owes nothing (see _await_hook)
         if run._executing:
             run._suspend_when_quiet = True
         else:
@@ -897,7 +838,7 @@ class Scheduler:
             return  # the task, when it starts, sees the run is over and finalizes it
         if not run._draining:
             run._draining = True
-            self._busy += 1
+            self._ledger.owe()  # paid when it has stopped (_stopped)
         activation = run._activation
         assert activation is not None
         if activation.program is not None:
@@ -986,6 +927,7 @@ class Scheduler:
         if self._fatal is not None:
             return  # the first one is the one that leaves; the shutdown is already on its way
         self._fatal = exc
+        self._ledger.on_quiet = self._interrupt_host  # once every run has ended
         logger.critical(
             "%s raised in command code: stopping the scheduler (every run ends)",
             type(exc).__name__,
@@ -1012,7 +954,7 @@ class Scheduler:
                 f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
             ) from fatal
         with anyio.CancelScope(shield=True):
-            await self._quiet()  # every run has ended, hooks included
+            await self._ledger.quiet()  # every run has ended, hooks included
         self._fatal_delivered = True
         raise fatal
 
@@ -1041,10 +983,9 @@ class Scheduler:
             self.events.emit(Started(self.time, run))
         if activation.body is not None:
             strand = Strand(run)
-            strand.counted = True  # the start segment
+            self._ledger.owe_slice(strand)  # the start segment
             run._strands.append(strand)
             run._task_spawned = True
-            self._busy += 1
             assert self._tg is not None
             self._tg.start_soon(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
             return
@@ -1067,13 +1008,11 @@ class Scheduler:
 
     async def _body_task(self, run: Run, strand: Strand) -> None:
         if not run.state.live:  # ended before its task ever ran: no hooks at all
-            strand.counted = False
-            self._slice_done()
+            self._ledger.pay_slice(strand)
             self._finalize(run)
             return
         if run.state is RunState.SUSPENDED:  # suspended before its task ran: begin when resumed
-            strand.counted = False
-            self._slice_done()
+            self._ledger.pay_slice(strand)
             run._strands.remove(strand)
             run._task_spawned = False
             return
@@ -1095,9 +1034,7 @@ class Scheduler:
         else:
             if run.state.live:
                 self._end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
-        if strand.counted:  # pragma: no cover - the driver un-counts on every exit
-            strand.counted = False
-            self._slice_done()
+        self._ledger.pay_slice(strand)  # (the driver has paid it on every exit)
         with anyio.CancelScope(shield=True):
             tail = run._hook_tail
             if tail is not None:  # a suspension or resume hook still running goes first
@@ -1154,14 +1091,13 @@ class Scheduler:
             if run._epoch != epoch or run.state is not RunState.RUNNING:
                 return
             run._paused = False
+            ledger = self._ledger
             for strand in run._strands:
                 if strand.resume_event is not None:
-                    strand.counted = True  # owed: until it is parked at the gate again
-                    self._busy += 1
+                    ledger.owe_slice(strand)  # owed: until it is parked at the gate again
                     strand.resume_event.set()
-                elif strand.hook_owed and not strand.hook_counted:
-                    strand.hook_counted = True  # its hook, not held meanwhile, is owed again
-                    self._busy += 1
+                elif strand.hook_owed:
+                    ledger.owe_hook(strand)  # its hook, not held meanwhile, is owed again
             activation = run._activation
             if activation is not None and activation.program is not None:
                 wake_at = run._wake_at
@@ -1235,18 +1171,18 @@ class Scheduler:
             # hooks never overlap and run in the order they were decided (and whoever waits
             # for this run to stop waits for all of them).
             run._hook_tail = done = anyio.Event()
-            self._busy += 1
             assert self._tg is not None
-            self._tg.start_soon(self._await_hooks_then, run, [], then, done, tail, calls)
+            self._ledger.start_owed(
+                self._tg, self._await_hooks_then, run, [], then, done, tail, calls
+            )
             return
         pending = self._call_hooks(run, calls)
         if not pending:
             then(run)
             return
         run._hook_tail = done = anyio.Event()
-        self._busy += 1
         assert self._tg is not None
-        self._tg.start_soon(self._await_hooks_then, run, pending, then, done)
+        self._ledger.start_owed(self._tg, self._await_hooks_then, run, pending, then, done)
 
     async def _await_hooks_then(
         self,
@@ -1278,46 +1214,47 @@ class Scheduler:
             if run._hook_tail is done:
                 run._hook_tail = None
             done.set()
-            self._slice_done()
 
     async def _await_hook(
         self, run: Run, label: str, awaitable: Awaitable[Any], strand: Strand | None = None
     ) -> None:
         """Await one async hook, bounded by ``hook_timeout``; report failures, never raise.
 
-        The hook is owed work (``_busy``) while it runs: a child's hook awaited inside a body
+        The hook is owed work (the ledger) while it runs: a child's hook awaited inside a body
         would otherwise look like a foreign await, and the tick would return before it (and the
         hand-off to the next child) had happened. Inside a body (``strand`` given) it is owed
         only while the run is not suspended: suspending the run releases it (``_suspend``) and
         the driver owes it again when the run continues.
         """
+        ledger = self._ledger
         if strand is None:
-            self._busy += 1
+            with ledger.owing():
+                scope = await self._await_bounded(run, label, awaitable)
         else:
             strand.hook_owed = True
-            if not run._paused:
-                strand.hook_counted = True
-                self._busy += 1
-        try:
-            with anyio.move_on_after(self._hook_timeout) as scope:
-                try:
-                    await self._record.watched(run, label, awaitable)
-                except self._cancelled_exc:
-                    raise
-                except BaseException as exc:
-                    self._report(run, f"raised in {label}", exc)
-                    if not isinstance(exc, Exception):
-                        self._abort(exc)
-        finally:
-            if strand is None:
-                self._slice_done()
-            else:
+            try:
+                if not run._paused:
+                    ledger.owe_hook(strand)
+                scope = await self._await_bounded(run, label, awaitable)
+            finally:
                 strand.hook_owed = False
-                if strand.hook_counted:
-                    strand.hook_counted = False
-                    self._slice_done()
+                ledger.pay_hook(strand)
         if scope.cancelled_caught:
             self._report(run, "hung", HookTimeoutError(label, run.command.name, self._hook_timeout))
+
+    async def _await_bounded(
+        self, run: Run, label: str, awaitable: Awaitable[Any]
+    ) -> anyio.CancelScope:
+        with anyio.move_on_after(self._hook_timeout) as scope:
+            try:
+                await self._record.watched(run, label, awaitable)
+            except self._cancelled_exc:
+                raise
+            except BaseException as exc:
+                self._report(run, f"raised in {label}", exc)
+                if not isinstance(exc, Exception):
+                    self._abort(exc)
+        return scope
 
     # -- stopping --------------------------------------------------------------------------------
 
@@ -1325,7 +1262,7 @@ class Scheduler:
         """``run`` has stopped executing: release the handover to whoever waits for it."""
         if run._draining:
             run._draining = False
-            self._busy_release()
+            self._ledger.pay()  # owed since it began to drain (_suspend, _end)
         self._arbiter.stopped(run)
         waiters, run._drain_waiters = run._drain_waiters, []
         for waiter, epoch in waiters:
@@ -1335,9 +1272,6 @@ class Scheduler:
                     self._enqueue(self._go, waiter, epoch)
         if terminal:
             self._finalize(run)
-
-    def _busy_release(self) -> None:
-        self._slice_done()
 
     def _finalize(self, run: Run) -> None:
         run._finalized = True

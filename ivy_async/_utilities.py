@@ -334,12 +334,11 @@ async def _wait_counted(ctx: Context, inner: Run) -> None:
         signal = _DoneSignal(signal if signal is not None else anyio.Event())
         inner._done_event = signal
     strand = ctx._strand
-    sched = ctx._sched
+    ledger = ctx._sched._ledger
 
     def count() -> None:
-        if not strand.counted and strand.resume_event is None:
-            strand.counted = True
-            sched._busy += 1
+        if strand.resume_event is None:
+            ledger.owe_slice(strand)
 
     signal.callbacks.append(count)
     try:

@@ -626,7 +626,7 @@ async def periodic(period: float, ticks: int, commands: int) -> PeriodicResult:
             sched.schedule(Command(_counter_body(counts, i), name=f"busy{i}"))
         sched.schedule(Command(probe, name="probe"))
         await done.wait()
-        overruns = sched._overruns
+        overruns = sched.statistics().ticks.overruns
         sched.cancel_all()
     # Lateness: how far each tick starts behind the earliest one's phase on the period grid.
     t0 = stamps[0]

@@ -140,8 +140,8 @@ def tables(sched: Scheduler) -> dict[str, int]:
     timers = sched._timers.table_sizes()
     return {
         "live": len(sched._live),
-        "step_active": len(sched._step_active),
-        "jobs": len(sched._jobs),
+        "step_active": len(sched._core.step_active),
+        "jobs": len(sched._core.lifecycle.jobs),
         "quiet_events": sched._ledger.statistics().waiters,
         **arbiter.table_sizes(),
         # The heap keeps cancelled entries until it compacts (bounded); count both.

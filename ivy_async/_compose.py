@@ -33,10 +33,10 @@ from typing import TYPE_CHECKING
 
 from ._command import Command, StepProgram, check_command
 from ._concurrent import run_group
+from ._context import run_inline
 from ._enums import GroupKind
 from ._errors import CompositionError, IvyTypeError, IvyValueError
 from ._events import requirement_label
-from ._inline import run_inline
 from ._steps import Choose, GroupProgram, SequenceProgram, is_step
 from ._validate import callable_name
 

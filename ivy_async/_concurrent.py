@@ -40,10 +40,10 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ._context import Context
+from ._context import Context, drive_program, end_frame
 from ._driver import Strand, drive
 from ._enums import EndCondition, GroupKind
-from ._inline import _drive_program, _end_frame
+from ._outcome import won, won_early
 
 if TYPE_CHECKING:
     from ._command import Command
@@ -242,20 +242,13 @@ class Group:
             self._decide(None)
 
     def _won(self) -> bool:
-        status = self.status
-        if self.kind is GroupKind.RACE:
-            return _Status.FINISHED in status
-        if self.kind is GroupKind.DEADLINE:
-            return status[0] is _Status.FINISHED
-        return all(state is _Status.FINISHED for state in status)
+        return won(self.kind, [state is _Status.FINISHED for state in self.status])
 
     def _determined(self) -> bool:
         """The outcome is known already, so no further child may start."""
-        return (
-            self.decided
-            or _Status.FAILED in self.status
-            or (self.kind is not GroupKind.PARALLEL and self._won())
-        )
+        if self.decided or _Status.FAILED in self.status:
+            return True
+        return won_early(self.kind, [state is _Status.FINISHED for state in self.status])
 
     def _decide(self, failure: BaseException | None) -> None:
         self.decided = True
@@ -328,9 +321,8 @@ class Group:
             self.strands[i] = strand
             scope = self.scopes[i] = anyio.CancelScope()
             self.live += 1
-            tg = self.sched._tg
-            assert tg is not None
-            tg.start_soon(self._child_task, strand, scope, name=f"ivy_async: {run.command.name}")
+            name = f"ivy_async: {run.command.name}"
+            self.sched._spawn(self._child_task, strand, scope, name=name)
             return
         self._release_hold()  # the chain is complete
 
@@ -403,7 +395,7 @@ class Group:
         activation.parent = self.frame
         ctx = Context(run, strand, activation)
         body = activation.body
-        coro = body(ctx) if body is not None else _drive_program(ctx, activation)
+        coro = body(ctx) if body is not None else drive_program(ctx, activation)
         run._frames.append(activation)
         self.status[i] = _Status.RUNNING
         condition = EndCondition.INTERRUPTED
@@ -423,7 +415,7 @@ class Group:
             if activation in run._frames:
                 run._frames.remove(activation)
             with anyio.CancelScope(shield=True):
-                await _end_frame(sched, run, activation, condition, strand)
+                await end_frame(sched, run, activation, condition, strand)
             if error is not None and self.decided:
                 sched._report(run, f"child {self.children[i].name!r} raised while ending", error)
                 error = None  # reported: the cancellation branch of run() must not repeat it

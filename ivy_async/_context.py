@@ -3,20 +3,30 @@
 The checkpoint rule: every ``await ctx.<something>()`` may suspend the command or end it (the
 await then raises the backend's cancellation, so ``finally`` blocks run). Code between two awaits
 (a *slice*) runs to its end undisturbed. Plain functions on ``ctx`` never suspend.
+
+``ctx.run(child)`` runs a command inline, inside the body of the run that owns its requirements.
+The child gets no run of its own and is not arbitrated: it executes under the parent's ownership,
+in the parent's task. It is one *frame* of the parent run, so suspending the parent suspends it
+(``end(SUSPENDED)``, then ``on_resume`` on the way back) and ending the parent ends it
+(``end(INTERRUPTED)``, as the cancellation unwinds through ``ctx.run``).
 """
 
 from __future__ import annotations
 
+import contextvars
 import functools
 import inspect
 import types
 from collections.abc import Callable, Coroutine, Generator
 from typing import TYPE_CHECKING, Any
 
+import anyio
+
 from ._bindings import scoped_bind
-from ._enums import RunState
-from ._errors import IvyError
-from ._inline import run_inline
+from ._command import check_command
+from ._enums import EndCondition, RunState
+from ._errors import CompositionError, IvyError, RequirementError
+from ._hooks import end_calls
 from ._park import TICK
 from ._validate import check_callable, check_seconds
 
@@ -27,7 +37,7 @@ if TYPE_CHECKING:
     from ._run import Run
     from ._scheduler import Scheduler
 
-__all__ = ["Context"]
+__all__ = ["Context", "drive_program", "end_frame", "run_inline"]
 
 
 def _one_yield_coroutine(
@@ -171,3 +181,82 @@ class Context:
         """
         self._check("bind")
         return scoped_bind(self._run, pred)
+
+
+# Far deeper than any real routine nests, well short of Python's recursion limit: a command that
+# contains itself (a lazy whose factory returns it) fails with a clear error at this depth. The
+# depth is per task (each concurrent child has its own), so a wide parallel does not count.
+MAX_NESTING = 64
+_nesting: contextvars.ContextVar[int] = contextvars.ContextVar("ivy_async_nesting", default=0)
+
+
+async def run_inline(ctx: Context, cmd: Command) -> RunState:
+    """``ctx.run(cmd)``: run ``cmd`` inline, as a frame of ``ctx``'s run (see the module)."""
+    run = ctx._run
+    check_command(cmd, f"ctx.run in {run.command.name!r}")
+    depth = _nesting.get()
+    if depth >= MAX_NESTING:
+        raise CompositionError(
+            f"ctx.run({cmd.name!r}) in {run.command.name!r}: children nested {MAX_NESTING} deep; "
+            f"{cmd.name!r} seems to contain itself (say, a lazy whose factory returns it)"
+        )
+    missing = cmd.requires - run._requires
+    if missing:
+        names = ", ".join(sorted(repr(r) for r in missing))
+        raise RequirementError(
+            f"ctx.run({cmd.name!r}) in {run.command.name!r}: the child requires {names}, "
+            f"which {run.command.name!r} does not hold; add it with .requiring(...)"
+        )
+    sched = run._sched
+    if run._paused or not run.state.live:
+        # Suspended or ended earlier in this slice (by a schedule or cancel it made): no child
+        # starts now. Like any checkpoint, this one parks (the child starts at the first tick
+        # after the resumption) or delivers the end.
+        await ctx.tick()
+    activation = cmd._activate(run)
+    activation.parent, ctx._frame = ctx._frame, activation
+    run._frames.append(activation)
+    condition = EndCondition.INTERRUPTED
+    token = _nesting.set(depth + 1)
+    try:
+        try:
+            if activation.body is not None:
+                await activation.body(ctx)
+            else:
+                await drive_program(ctx, activation)
+        except anyio.get_cancelled_exc_class():
+            raise
+        except BaseException:  # KeyboardInterrupt too: the child raised it, so it ends ERROR
+            condition = EndCondition.ERROR
+            raise
+        else:
+            condition = EndCondition.NATURALLY
+    finally:
+        _nesting.reset(token)
+        ctx._frame = activation.parent
+        run._frames.remove(activation)
+        with anyio.CancelScope(shield=True):
+            await end_frame(sched, run, activation, condition, ctx._strand)
+    return RunState.FINISHED
+
+
+async def drive_program(ctx: Context, activation: Activation) -> None:
+    """Drive a step program child from a body: a step per tick, or asleep until its deadline."""
+    program = activation.program
+    assert program is not None
+    result: Any = program.start()
+    while result is not True:
+        if result is False:
+            await ctx.tick()
+        else:
+            await ctx.sleep(max(0.0, float(result) - ctx.time))
+        result = program.step()
+
+
+async def end_frame(
+    sched: Scheduler, run: Run, activation: Activation, condition: EndCondition, strand: Strand
+) -> None:
+    """End the frame ``activation`` of ``run``, awaited in ``strand``'s body."""
+    hooks = sched._hooks
+    calls = end_calls(activation, condition, frame=True)
+    await hooks.await_all(run, hooks.call(run, calls), strand)

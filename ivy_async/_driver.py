@@ -67,7 +67,7 @@ class Strand:
         self.run = run
         self.counted = False
         self.executing = False
-        # A child's async end hook that this strand's body awaits (``_end_frame``) is owed work
+        # A child's async end hook that this strand's body awaits (``end_frame``) is owed work
         # while it runs, except while the run is suspended: a suspended run owes nothing, and
         # the tick must not wait for a hook whose next result the driver holds.
         self.hook_owed = False
@@ -77,6 +77,10 @@ class Strand:
         self.resume_event: anyio.Event | _Hold | None = None
         self.task: Any = None  # trio: the strand's task, for the gate (see _park)
         self.gate_abort: Any = None  # trio: its abort function at the gate
+
+    def cancel_task(self) -> None:
+        """The run ended: end this strand's own task at once, if it is not the run's (a
+        group's child); the run's own task is ended through the run's scope."""
 
 
 @types.coroutine

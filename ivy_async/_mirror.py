@@ -127,7 +127,7 @@ class Mirror:
         self._watch_scope: anyio.CancelScope | None = None
         start_watch = self._watch_starter(sched, where)  # raises before anything is hooked
         self._unsubscribe = self._sched.events.subscribe(self._on_event, *_EVENT_KINDS)
-        self._sched._pre_tick.append(self._pre_tick)
+        self._unhook = self._sched._add_pre_tick(self._pre_tick)
         start_watch()
 
     # -- lifetime ----------------------------------------------------------------------------
@@ -138,12 +138,11 @@ class Mirror:
         From async code (a body, or beside the scheduler) the task starts at once; a
         ``SyncScheduler`` called from plain code runs its loop just long enough to start it.
         """
-        task_group = self._sched._tg
-        assert task_group is not None  # the scheduler is open (checked by _scheduler_of)
+        spawn = self._sched._spawn  # the scheduler is open (checked by scheduler_of)
         name = f"{where} (closes it with the scheduler)"
 
         def start() -> None:
-            task_group.start_soon(self._watch, name=name)
+            spawn(self._watch, name=name)
 
         if in_async_code():
             return start
@@ -183,8 +182,7 @@ class Mirror:
             return
         self._closed = True
         self._unsubscribe()
-        if self._pre_tick in self._sched._pre_tick:
-            self._sched._pre_tick.remove(self._pre_tick)
+        self._unhook()
         if self._watch_scope is not None:
             self._watch_scope.cancel()
         now = self._sched.time
@@ -322,7 +320,7 @@ def scheduler_of(sched: object, where: str) -> Scheduler:
             f"{where}: expected a Scheduler or a SyncScheduler, got {sched!r} "
             f"({type(sched).__name__})"
         )
-    if not inner._open or inner._closing:
+    if not inner._accepting():
         state = "has stopped" if inner._used else "has not started"
         raise SchedulerNotRunningError(
             f"{where}: the scheduler {state}; call it inside `async with Scheduler() as sched:`"

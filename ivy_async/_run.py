@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from ._driver import Strand
     from ._scheduler import Scheduler
 
-__all__ = ["FrameWatcher", "Frames", "Run"]
+__all__ = ["DoneSignal", "FrameWatcher", "Frames", "Run"]
 
 FrameWatcher = Callable[["Activation", bool], None]
 """Told ``(activation, True)`` when a frame starts and ``(activation, False)`` when it ends."""
@@ -52,6 +52,26 @@ class Frames(list["Activation"]):
                 for watcher in self.watchers:
                     watcher(activation, False)
         super().clear()
+
+
+class DoneSignal:
+    """Stands in for a run's done event once something asked to be told first (`Run._on_done`):
+    its callbacks run before its waiters wake."""
+
+    __slots__ = ("callbacks", "event")
+
+    def __init__(self, event: anyio.Event) -> None:
+        self.event = event
+        self.callbacks: list[Callable[[], None]] = []
+
+    def set(self) -> None:
+        callbacks, self.callbacks = self.callbacks, []
+        for callback in callbacks:
+            callback()
+        self.event.set()
+
+    async def wait(self) -> None:
+        await self.event.wait()
 
 
 class Run:
@@ -118,7 +138,7 @@ class Run:
         self._begun = False
         self._task_spawned = False
         self._finalized = False
-        self._done_event: anyio.Event | None = None
+        self._done_event: anyio.Event | DoneSignal | None = None
         self._drain_waiters: list[tuple[Run, int]] = []
         self._draining = False
         self._pending_preds = 0
@@ -173,6 +193,22 @@ class Run:
     def cancel(self) -> None:
         """End this run: INTERRUPTED if it started, CANCELLED if it was still queued."""
         self._sched.cancel(self)
+
+    def _on_done(self, callback: Callable[[], None]) -> Callable[[], None]:
+        """Call ``callback()`` when the run is over, before its waiters wake (a proxy counts
+        its wake-up so); returns what forgets it."""
+        signal = self._done_event
+        if not isinstance(signal, DoneSignal):
+            signal = DoneSignal(signal if signal is not None else anyio.Event())
+            self._done_event = signal
+        callbacks = signal.callbacks
+        callbacks.append(callback)
+
+        def forget() -> None:
+            if callback in callbacks:
+                callbacks.remove(callback)
+
+        return forget
 
     def __repr__(self) -> str:
         return f"<Run {self.command.name!r} {self.state.name}>"

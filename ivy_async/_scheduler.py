@@ -1,96 +1,90 @@
-"""The scheduler: the task group, the tick, the periodic loop, ``settle`` and shutdown.
+"""The scheduler: the public facade over the task group, the tick, ``settle`` and shutdown.
 
 How the pieces fit
 ------------------
-Decisions are synchronous and never run user code: ``schedule``, ``cancel`` and the end of a run
-change states and ownership at once (the `arbiter` decides) and put the
-work that follows on a FIFO of *jobs*: begin a run, deliver suspension or end hooks, resume. One
-reactor task drains the jobs, so a ``schedule`` called from a hook, a body or a binding is just
-another decision followed by more jobs: re-entrancy never recurses.
+`Scheduler` holds the public operations and the lifecycle of its ``async with`` block; the work
+is done in rooms below it, sharing one `Core`: `Lifecycle` (decisions, the job reactor and the
+life of a run, in ``_reactor``), `Hooks` (hook sequencing), `Ticker` (the tick, the periodic loop
+and step programs, in ``_ticking``) and `Fatal` (a base exception raised in user code). The
+`Ledger` counts the work owed before the scheduler is quiet, which ``settle()`` and the tick wait
+for.
 
-Coroutine bodies run in tasks of their own, driven by `drive`. Step
-programs (built commands, the synchronous utilities) have no task: the tick calls them inline.
-
-Invariants (true between any two lines of user code)
-----------------------------------------------------
-- The ledger (`Ledger`) counts the work still owed before the scheduler is quiet: queued jobs,
-  slices a tick released that have not reached their next await, start segments not yet at their
-  first await, displaced runs not yet stopped, async hooks not yet returned. ``settle()`` and the
-  tick wait for it to reach zero; foreign awaits are never counted, so neither ever waits for them.
-- A run's state is decided before any of its consequences run; once terminal it is off
-  ``_live`` (so scheduling its command again makes a new run) and holds nothing.
-- A RUNNING run does not begin or resume until every run it displaced has stopped
-  (``_pending_preds`` reaches zero): that is the handover.
-- While a tick's slices run (``_in_step``), freed requirements are collected, and the waiting
-  line is served once when they have all parked; outside it, right after each operation.
+Coroutine bodies run in tasks of their own, driven by `drive`. Step programs (built commands,
+the synchronous utilities) have no task: the tick calls them inline.
 """
 
 from __future__ import annotations
 
 import contextvars
-import inspect
-import logging
 import math
 import threading
-from collections import deque
-from collections.abc import Awaitable, Callable, Hashable
-from time import perf_counter
+from collections.abc import Callable, Coroutine, Hashable
 from types import TracebackType
 from typing import Any, Literal
 
 import anyio
-import anyio.abc
 import anyio.lowlevel
 
-from ._arbiter import Arbiter, Verdict
 from ._bindings import Binding, wiring
-from ._clock import Clock, MonotonicClock, TickGrid
+from ._clock import Clock, MonotonicClock
 from ._command import Command, check_command
-from ._context import Context
-from ._current import Inside, closed, current_scheduler, inside, opened, scheduler_var
-from ._driver import Strand, drive
-from ._enums import EndCondition, InterruptedBehavior, RunState
-from ._errors import (
-    HookTimeoutError,
-    IvyError,
-    IvyTypeError,
-    IvyValueError,
-    SchedulerNotRunningError,
-)
-from ._events import (
-    ClockStep,
-    Ended,
-    EventBus,
-    Failed,
-    HookFailed,
-    Queued,
-    Rejected,
-    Resumed,
-    Scheduled,
-    Started,
-    Suspended,
-    Tick,
-    TickOverrun,
-    reentry_error,
-)
-from ._ledger import Ledger
-from ._park import TickGate, Timers, current_backend
+from ._core import Core
+from ._current import closed, current_scheduler, inside, opened, scheduler_var
+from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
+from ._events import EventBus, Scheduled, reentry_error
+from ._fatal import Fatal
+from ._hooks import Hooks
+from ._park import current_backend
+from ._reactor import Lifecycle
 from ._run import Run
 from ._sigint import guard_trio_sigint
-from ._snapshot import SchedulerStatistics, Snapshot, TickStatistics, take_snapshot
+from ._snapshot import SchedulerStatistics, Snapshot, take_snapshot
+from ._ticking import Ticker
 from ._validate import check_seconds, user_location
 from ._watchdog import UNWATCHED, Watchdog, check_stall_options
 
 __all__ = ["Scheduler", "current_scheduler"]  # the latter re-exported from _current
 
-logger = logging.getLogger("ivy_async")
 
-# Hook calls that belong to a suspension or a resumption. Once the run has ended (a hook earlier
-# in the same line cancelled it, say), the ones not yet begun are skipped: only its terminal end
-# follows.
-_PASSING = frozenset({"suspend", "resume", "end(SUSPENDED)"})
+def _check_period(period: float | None) -> float | None:
+    if period is None:
+        return None
+    if isinstance(period, bool) or not isinstance(period, (int, float)):
+        raise IvyTypeError(f"Scheduler: period must be a number or None, got {period!r}")
+    if not (0 < period < math.inf):
+        raise IvyValueError(f"Scheduler: period must be positive and finite, got {period!r}")
+    return float(period)
 
-Job = Callable[..., None]
+
+def _check_clock(clock: Clock | None) -> Clock:
+    if clock is None:
+        return MonotonicClock()
+    if not (
+        callable(getattr(clock, "now", None)) and callable(getattr(clock, "sleep_until", None))
+    ):
+        raise IvyTypeError(
+            f"Scheduler: clock must have now() and async sleep_until(), got {clock!r}"
+        )
+    return clock
+
+
+def _wrong_thread(what: str) -> IvyError:
+    return IvyError(
+        f"Scheduler.{what}: called from thread {threading.current_thread().name!r}, but "
+        "this scheduler belongs to its event loop's thread; from another thread, go through "
+        f"the loop (anyio.from_thread.run_sync(sched.{what}, ...) in a thread started by "
+        "anyio.to_thread), or drive commands from a plain thread with ivy_async.sync."
+        "SyncScheduler"
+    )
+
+
+def _tick_inside(run: Run) -> IvyError:
+    return IvyError(
+        f"Scheduler.tick: called from inside command {run.command.name!r} "
+        f"(scheduled at {run._scheduled_at}); a command cannot tick its own "
+        "scheduler (that is a tick inside a tick): await ctx.tick() to wait for the "
+        "next one, or ctx.scheduler.settle() to let other effects happen"
+    )
 
 
 class Scheduler:
@@ -127,72 +121,46 @@ class Scheduler:
         stall_threshold: float | Literal["auto"] | None = "auto",
         stall_action: Literal["report", "fail"] = "report",
     ) -> None:
-        if period is not None:
-            if isinstance(period, bool) or not isinstance(period, (int, float)):
-                raise IvyTypeError(f"Scheduler: period must be a number or None, got {period!r}")
-            if not (0 < period < math.inf):
-                raise IvyValueError(
-                    f"Scheduler: period must be positive and finite, got {period!r}"
-                )
-            period = float(period)
-        if clock is None:
-            clock = MonotonicClock()
-        elif not (
-            callable(getattr(clock, "now", None)) and callable(getattr(clock, "sleep_until", None))
-        ):
-            raise IvyTypeError(
-                f"Scheduler: clock must have now() and async sleep_until(), got {clock!r}"
-            )
+        period = _check_period(period)
         self._period = period
-        self._clock = clock
-        self._hook_timeout = check_seconds(hook_timeout, "Scheduler", "hook_timeout")
-        self._propagate = bool(propagate_failures)
-        self.events = EventBus(on_fatal=self._abort)
+        self._clock = _check_clock(clock)
+        timeout = check_seconds(hook_timeout, "Scheduler", "hook_timeout")
+        # The stall watchdog (None when off): its slice record is written where slices begin and
+        # end (the driver, the reactor, step programs, hooks, the tick's own user code).
+        stall, fail = check_stall_options(stall_threshold, stall_action, period, "Scheduler")
+        watch = self._watch = None if stall is None else Watchdog(self, stall, fail)
+        slow = (period / 10) if period is not None else 0.002
+        if stall is not None:
+            slow = min(slow, stall)  # a stall is a slow slice
+        self._slow_threshold = slow
+        core = self._core = Core(self, timeout, watch, UNWATCHED if watch is None else watch)
+        lifecycle = core.lifecycle = Lifecycle(core, bool(propagate_failures))
+        core.hooks = Hooks(core)
+        ticker = core.ticker = Ticker(core, period, slow)
+        fatal = core.fatal = Fatal(core)
+        self.events = core.events = EventBus(on_fatal=fatal.abort)
         """Subscribe to typed events: ``sched.events.subscribe(print)``."""
-
-        self._arbiter = Arbiter()
-        self._live: dict[Command, Run] = {}
-        self._gate = TickGate()
-        self._timers = Timers()
-        self._step_active: dict[Run, None] = {}
-        self._jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
-        self._ledger = Ledger()
-        self._reactor_idle: anyio.Event | None = None
-        self._freed: list[Hashable] = []
-        self._in_step = False
-        self._ticking = False
+        # What other modules of the package use: the same objects as the rooms'.
+        self._ledger = core.ledger
+        self._gate = core.gate
+        self._timers = core.timers
+        self._arbiter = core.arbiter
+        self._live = core.live
+        self._hooks = core.hooks
+        self._pre_tick = ticker.pre_tick
+        self._add_pre_tick = ticker.add_pre_tick
+        self._failures = lifecycle.failures
+        self._propagate = lifecycle.propagate
+        self._abort = fatal.abort
+        self._report = lifecycle.report
+        self._note_slow_slice = ticker.note_slow_slice
+        self._run_quiet = lifecycle.run_quiet
         self._open = False
-        self._closing = False
         self._used = False
-        self._tg: anyio.abc.TaskGroup | None = None
-        self._loop_scope: anyio.CancelScope | None = None
         self._token: contextvars.Token[Scheduler | None] | None = None
-        self._failures: list[BaseException] = []
-        self._tick_count = 0
-        self._tick_total = 0.0
-        self._tick_last = 0.0
-        self._tick_max = 0.0
-        self._overruns = 0
-        self._slow_threshold = (period / 10) if period is not None else 0.002
-        self._slowest: list[tuple[float, str]] = []
-        self._cancelled_exc: type[BaseException] = BaseException
-        self._pre_tick: list[Callable[[], None]] = []
-        # A KeyboardInterrupt, SystemExit or other BaseException raised in user code stops the
-        # program (see _abort): the first one, whether a host call has raised it yet, and how
-        # many host calls (tick, settle, the exit) are waiting to.
-        self._fatal: BaseException | None = None
-        self._fatal_delivered = False
-        self._host_calls = 0
         self._last_time = 0.0
         self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
         self._unguard_sigint: Callable[[], None] | None = None
-        # The stall watchdog (None when off): its slice record is written where slices begin and
-        # end (the driver, _go, _step_programs, hooks, the tick's own user code).
-        stall, fail = check_stall_options(stall_threshold, stall_action, period, "Scheduler")
-        self._watch = None if stall is None else Watchdog(self, stall, fail)
-        self._record = UNWATCHED if self._watch is None else self._watch  # for the rarer sites
-        if stall is not None:
-            self._slow_threshold = min(self._slow_threshold, stall)  # a stall is a slow slice
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -200,10 +168,11 @@ class Scheduler:
         if self._used:
             raise SchedulerNotRunningError("a Scheduler can be entered only once; make a new one")
         self._used = True
+        core = self._core
         self._thread = threading.get_ident()
-        self._cancelled_exc = anyio.get_cancelled_exc_class()
-        self._tg = anyio.create_task_group()
-        await self._tg.__aenter__()
+        core.cancelled_exc = anyio.get_cancelled_exc_class()
+        core.tg = tg = anyio.create_task_group()
+        await tg.__aenter__()
         if current_backend() == "trio":
             # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
             # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).
@@ -211,12 +180,12 @@ class Scheduler:
         self._open = True
         opened(self)
         self._token = scheduler_var.set(self)
-        self._tg.start_soon(self._reactor, name="ivy_async reactor")
+        tg.start_soon(core.lifecycle.reactor, name="ivy_async reactor")
         if self._watch is not None:
             self._watch.start()
         if self._period is not None:
-            self._loop_scope = anyio.CancelScope()
-            self._tg.start_soon(self._periodic, name="ivy_async periodic loop")
+            core.loop_scope = anyio.CancelScope()
+            tg.start_soon(core.ticker.periodic, self._clock, name="ivy_async periodic loop")
         return self
 
     async def __aexit__(
@@ -225,8 +194,10 @@ class Scheduler:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> bool:
-        assert self._tg is not None
-        self._host_calls += 1
+        core = self._core
+        assert core.tg is not None
+        fatal = core.fatal
+        fatal.host_calls += 1
         try:
             with anyio.CancelScope(shield=True):
                 await self._shutdown()
@@ -237,34 +208,34 @@ class Scheduler:
                 self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
-            self._tg.cancel_scope.cancel()
+            core.tg.cancel_scope.cancel()
             try:
-                await self._tg.__aexit__(None, None, None)
+                await core.tg.__aexit__(None, None, None)
             finally:
                 if self._unguard_sigint is not None:
                     self._unguard_sigint()  # trio's own handler again
             if self._token is not None:
                 scheduler_var.reset(self._token)
-        fatal = self._fatal
-        if fatal is not None and not self._fatal_delivered:
+        if fatal.exc is not None and not fatal.delivered:
             # Raised in user code while the host was elsewhere (it was cancelled to get here, or
             # it left the block normally): the exception leaves the block unchanged.
-            self._fatal_delivered = True
-            if exc is not fatal:
-                raise fatal
-        if exc is None and self._failures:
-            self._raise_failure()
+            fatal.delivered = True
+            if exc is not fatal.exc:
+                raise fatal.exc
+        if exc is None:
+            core.lifecycle.raise_failure()
         return False
 
     async def _shutdown(self) -> None:
         """End every started run (hooks included), withdraw the queued, start nothing."""
-        self._closing = True
-        if self._loop_scope is not None:
-            self._loop_scope.cancel()
-        self._cancel_everything()
-        ledger = self._ledger
+        core = self._core
+        core.closing = True
+        if core.loop_scope is not None:
+            core.loop_scope.cancel()
+        core.lifecycle.cancel_everything()
+        ledger = core.ledger
         while True:
-            self._drain_jobs()
+            core.lifecycle.drain_jobs()
             if ledger.owed == 0:
                 break
             await ledger.next_quiet()
@@ -282,16 +253,16 @@ class Scheduler:
 
     def _check_thread(self, what: str) -> None:
         if threading.get_ident() != self._thread:
-            raise self._wrong_thread(what)
+            raise _wrong_thread(what)
 
-    def _wrong_thread(self, what: str) -> IvyError:
-        return IvyError(
-            f"Scheduler.{what}: called from thread {threading.current_thread().name!r}, but "
-            "this scheduler belongs to its event loop's thread; from another thread, go through "
-            f"the loop (anyio.from_thread.run_sync(sched.{what}, ...) in a thread started by "
-            "anyio.to_thread), or drive commands from a plain thread with ivy_async.sync."
-            "SyncScheduler"
-        )
+    def _accepting(self) -> bool:
+        """Open and not shutting down: a handle may attach itself (see ``_mirror``)."""
+        return self._open and not self._core.closing
+
+    def _spawn(self, fn: Callable[..., Coroutine[Any, Any, Any]], *args: Any, name: str) -> None:
+        """Start ``fn(*args)`` in the scheduler's task group (cancelled at the shutdown)."""
+        assert self._core.tg is not None
+        self._core.tg.start_soon(fn, *args, name=name)
 
     # -- public operations -----------------------------------------------------------------------
 
@@ -301,9 +272,10 @@ class Scheduler:
         try:
             now = self._clock.now()
         except BaseException as exc:
-            if not self._stops_program(exc):
+            fatal = self._core.fatal
+            if not fatal.stops_program(exc):
                 raise
-            self._abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
+            fatal.abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
             return self._last_time
         self._last_time = now
         return now
@@ -334,37 +306,9 @@ class Scheduler:
         if existing is not None:
             return existing
         run = Run(cmd, self, user_location())
-        events = self.events
-        if events:
-            events.emit(Scheduled(self.time, run))
-        if self._closing:
-            run.state = RunState.REJECTED
-            if events:
-                events.emit(Rejected(self.time, run, by=None))
-            self._finalize(run)
-            return run
-        verdict, holders = self._arbiter.decide(run)
-        if verdict is Verdict.REJECT:
-            run.state = RunState.REJECTED
-            run.blocked_by = max(holders, key=lambda h: h._priority)
-            if events:
-                events.emit(Rejected(self.time, run, by=run.blocked_by))
-            self._finalize(run)
-            return run
-        self._live[cmd] = run
-        if verdict is Verdict.QUEUE:
-            run.blocked_by = max(holders, key=lambda h: h._priority)
-            self._arbiter.enqueue(run)
-            if events:
-                events.emit(Queued(self.time, run, behind=run.blocked_by))
-            return run
-        for holder in holders:
-            if holder.command.interrupted is InterruptedBehavior.SUSPEND:
-                self._suspend(holder, by=run)
-            else:
-                self._end(holder, RunState.INTERRUPTED, EndCondition.INTERRUPTED, by=run)
-        self._grant(run)
-        self._serve_freed()
+        if self.events:
+            self.events.emit(Scheduled(self.time, run))
+        self._core.lifecycle.admit(run)
         return run
 
     def cancel(self, target: Command | Run) -> None:
@@ -382,22 +326,14 @@ class Scheduler:
                 f"({type(target).__name__})"
             )
         if run is not None:
-            self._cancel_run(run)
-            self._serve_freed()
+            lifecycle = self._core.lifecycle
+            lifecycle.cancel_run(run)
+            lifecycle.serve_freed()
 
     def cancel_all(self) -> None:
         """End every live run at once; no waiter starts or resumes because of it."""
         self._check_open("cancel_all")
-        self._cancel_everything()
-
-    def _cancel_everything(self) -> None:
-        runs = list(self._live.values())
-        for run in runs:
-            if run.state is RunState.QUEUED:
-                self._cancel_run(run)
-        for run in runs:
-            self._cancel_run(run)
-        self._serve_freed()
+        self._core.lifecycle.cancel_everything()
 
     def is_scheduled(self, cmd: Command) -> bool:
         """True while ``cmd`` has a live (queued, running or suspended) run."""
@@ -432,7 +368,8 @@ class Scheduler:
 
     def snapshot(self) -> Snapshot:
         """A frozen picture of now: who runs, waits and holds what, and the tick statistics."""
-        return take_snapshot(self.time, list(self._live.values()), self._arbiter, self._ticks())
+        ticks = self._core.ticker.statistics()
+        return take_snapshot(self.time, list(self._live.values()), self._arbiter, ticks)
 
     def statistics(self) -> SchedulerStatistics:
         """Counts of now, for dashboards and tests: ticks, runs, tables and owed work.
@@ -441,40 +378,7 @@ class Scheduler:
         >>> sched.statistics().owed
         0
         """
-        running = suspended = queued = 0
-        for run in self._live.values():
-            state = run.state
-            if state is RunState.RUNNING:
-                running += 1
-            elif state is RunState.SUSPENDED:
-                suspended += 1
-            else:
-                queued += 1
-        tables = self._timers.table_sizes()
-        return SchedulerStatistics(
-            ticks=self._ticks(),
-            running=running,
-            suspended=suspended,
-            queued=queued,
-            held=len(self._arbiter.owner),
-            owed=self._ledger.owed,
-            stepped=len(self._step_active),
-            parked=len(self._gate),
-            sleeping=tables["timers"],
-            predicates=tables["predicates"],
-            jobs=len(self._jobs),
-        )
-
-    def _ticks(self) -> TickStatistics:
-        count = self._tick_count
-        return TickStatistics(
-            count=count,
-            last=self._tick_last,
-            mean=self._tick_total / count if count else 0.0,
-            max=self._tick_max,
-            overruns=self._overruns,
-            period=self._period,
-        )
+        return self._core.statistics()
 
     async def settle(self) -> None:
         """Return once every effect of the calls made so far has taken effect.
@@ -483,27 +387,26 @@ class Scheduler:
         up to their next await. Foreign awaits (a socket read) are not waited for.
         """
         self._check_open("settle")
-        if self._fatal is not None:  # (no coroutine per call on the hot path)
-            await self._raise_fatal()
+        core = self._core
+        fatal = core.fatal
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
         caller = inside.get()
         if caller is not None and caller.strand is not None:
-            await self._settle_inside(caller.strand)
+            # From a body: every effect but this very slice (see Ledger.settle_inside).
+            if await core.ledger.settle_inside(caller.strand, core.lifecycle.serve_freed):
+                core.lifecycle.raise_failure()
             return
-        self._host_calls += 1
+        fatal.host_calls += 1
         try:
-            self._serve_freed()
-            if not await self._ledger.quiet():
+            core.lifecycle.serve_freed()
+            if not await core.ledger.quiet():
                 await anyio.lowlevel.checkpoint()
         finally:
-            self._host_calls -= 1
-        if self._fatal is not None:  # (no coroutine per call on the hot path)
-            await self._raise_fatal()
-        self._raise_failure()
-
-    async def _settle_inside(self, strand: Strand) -> None:
-        """``settle()`` from a body: wait for every effect but this very slice (see `Ledger`)."""
-        if await self._ledger.settle_inside(strand, self._serve_freed):
-            self._raise_failure()
+            fatal.host_calls -= 1
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        core.lifecycle.raise_failure()
 
     async def tick(self) -> None:
         """One tick: bindings, defaults, release parked runs, wait for their slices."""
@@ -515,768 +418,18 @@ class Scheduler:
             )
         caller = inside.get()
         if caller is not None:
-            raise IvyError(
-                f"Scheduler.tick: called from inside command {caller.run.command.name!r} "
-                f"(scheduled at {caller.run._scheduled_at}); a command cannot tick its own "
-                "scheduler (that is a tick inside a tick): await ctx.tick() to wait for the "
-                "next one, or ctx.scheduler.settle() to let other effects happen"
-            )
-        if self._ticking:
+            raise _tick_inside(caller.run)
+        core = self._core
+        if core.ticker.ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
-        if self._fatal is not None:  # (no coroutine per call on the hot path)
-            await self._raise_fatal()
-        self._host_calls += 1
+        fatal = core.fatal
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        fatal.host_calls += 1
         try:
-            await self._tick()
+            await core.ticker.tick()
         finally:
-            self._host_calls -= 1
-        if self._fatal is not None:  # (no coroutine per call on the hot path)
-            await self._raise_fatal()
-        self._raise_failure()
-
-    # -- the tick --------------------------------------------------------------------------------
-
-    async def _tick(self) -> None:
-        self._ticking = True
-        tick_time = self.time
-        started = perf_counter()
-        self._slowest.clear()
-        record = self._record
-        try:
-            held = record.enter("bindings", None)
-            try:
-                for hook in self._pre_tick:  # steps 1-2: bindings, defaults
-                    try:
-                        hook()
-                    except BaseException as exc:
-                        if not self._stops_program(exc):
-                            raise
-                        self._abort(exc)
-            finally:
-                record.leave(held)
-            self._serve_freed()
-            yielded = await self._ledger.quiet()  # start segments of runs started so far
-            self._in_step = True
-            try:
-                now = self.time
-                due: list[Run] = []
-                held = record.enter("wait_until predicates", None)
-                try:
-                    # One count at a time: each release has already marked its strands counted.
-                    ledger = self._ledger
-                    ledger.owe(self._gate.release())
-                    ledger.owe(self._timers.release_due(now, due))
-                    ledger.owe(self._timers.poll_predicates())
-                finally:
-                    record.leave(held)
-                self._step_programs(due)
-                yielded = await self._ledger.quiet() or yielded
-            finally:
-                self._in_step = False
-            self._serve_freed()
-            yielded = await self._ledger.quiet() or yielded
-            if not yielded:
-                await anyio.lowlevel.checkpoint()
-        finally:
-            self._ticking = False
-            elapsed = perf_counter() - started
-            self._tick_count += 1
-            self._tick_last = elapsed
-            self._tick_total += elapsed
-            self._tick_max = max(self._tick_max, elapsed)
-            if self.events:
-                self.events.emit(Tick(tick_time, None, tick=self._tick_count, duration=elapsed))
-
-    async def _periodic(self) -> None:
-        assert self._period is not None
-        assert self._loop_scope is not None
-        period, clock = self._period, self._clock
-        with self._loop_scope:
-            try:
-                # Tick k is due at anchor + k * period, computed exactly (TickGrid): never
-                # summed, so the grid does not drift, nor multiplied in floats, which is a hair
-                # off at some ticks (23 * (1 / 60) < 23 / 60): virtual time lands exactly on
-                # the grid, and a sleep of a whole number of periods ends at its tick.
-                grid = TickGrid(clock.now(), period)
-                k = 0
-                while self._fatal is None:
-                    await self._tick()
-                    if self._tick_last > period:
-                        self._report_overrun(period)
-                    k += 1
-                    now = clock.now()
-                    late = now - grid.at(k)
-                    if late > 0:
-                        # Keep the phase, skip the missed ticks: never run ticks back to back.
-                        if late > period and self._tick_last <= period:
-                            self._report_clock_step(late)  # not a slow tick: time jumped
-                        k = grid.first_after(now)
-                    elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
-                        # The clock stepped back: waiting for the old grid would stall the loop
-                        # for the size of the step. Start a new grid at the new time instead.
-                        self._report_clock_step(late + period)
-                        grid, k = TickGrid(now, period), 1
-                    await clock.sleep_until(grid.at(k))
-            except BaseException as exc:
-                if not self._stops_program(exc):
-                    raise
-                self._abort(exc)  # a clock or user code in the tick raised it: stop the program
-
-    def _report_overrun(self, period: float) -> None:
-        self._overruns += 1
-        slowest = tuple((name, dt) for dt, name in sorted(self._slowest, reverse=True))
-        named = (
-            ", ".join(f"{name} ({dt * 1e3:.1f} ms)" for name, dt in slowest) or "no single slice"
-        )
-        logger.warning(
-            "tick %d took %.1f ms (period %.1f ms); slowest slices: %s",
-            self._tick_count,
-            self._tick_last * 1e3,
-            period * 1e3,
-            named,
-        )
-        if self.events:
-            self.events.emit(
-                TickOverrun(
-                    self.time,
-                    None,
-                    tick=self._tick_count,
-                    period=period,
-                    actual=self._tick_last,
-                    slowest=slowest,
-                )
-            )
-
-    def _report_clock_step(self, step: float) -> None:
-        event = ClockStep(self.time, None, step=step)
-        logger.warning("%s", event)
-        if self.events:
-            self.events.emit(event)
-
-    def _note_slow_slice(self, run: Run, elapsed: float) -> None:
-        if self._watch is not None and self._watch._pending:
-            self._watch.flush()  # the stall watchdog reported this slice while it ran
-        slowest = self._slowest
-        slowest.append((elapsed, run.command.name))
-        if len(slowest) > 3:
-            slowest.sort(reverse=True)
-            del slowest[3:]
-
-    def _step_programs(self, due: list[Run]) -> None:
-        """Step every step program owed a step this tick, inline (the fast path)."""
-        active = self._step_active
-        batch = list(active)
-        batch.extend(due)
-        watch = self._watch
-        for run in batch:
-            if run.state is not RunState.RUNNING or run._paused:
-                continue
-            program = run._activation.program  # type: ignore[union-attr]
-            started = perf_counter()
-            if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
-                watch.since = started
-                watch.what = "step"
-                watch.who = run
-            try:
-                result = program.step()  # type: ignore[union-attr]
-            except BaseException as exc:
-                self._raised(run, exc)
-                continue
-            finally:
-                if watch is not None:
-                    watch.who = watch.what = None
-                elapsed = perf_counter() - started
-                if elapsed > self._slow_threshold:
-                    self._note_slow_slice(run, elapsed)
-            if result is not False or run not in active:  # a timer-woken program may ask
-                self._after_step(run, result)  # for every tick from now on
-
-    def _after_step(self, run: Run, result: bool | float) -> None:
-        """Act on what a step program said: finished, step again, or sleep until a deadline."""
-        if result is True:
-            if run.state is RunState.RUNNING or run.state is RunState.SUSPENDED:
-                self._end(run, RunState.FINISHED, EndCondition.NATURALLY)
-            return
-        if result is False:
-            run._wake_at = None
-            if run.state is RunState.RUNNING and not run._paused:
-                self._step_active[run] = None
-            return
-        self._step_active.pop(run, None)
-        run._wake_at = float(result)
-        if run.state is RunState.RUNNING and not run._paused:
-            run._timer = self._timers.wake_run_at(run, run._wake_at)
-
-    # -- jobs ------------------------------------------------------------------------------------
-
-    def _enqueue(self, job: Job, *args: Any) -> None:
-        self._jobs.append((job, args))
-        self._ledger.owe()  # paid when the job has run (_drain_jobs)
-        idle = self._reactor_idle
-        if idle is not None:
-            self._reactor_idle = None
-            idle.set()
-        elif self._closing:
-            self._ledger.nudge()  # the shutdown drains the jobs itself
-
-    def _drain_jobs(self) -> None:
-        jobs = self._jobs
-        while jobs:
-            job, args = jobs.popleft()
-            try:
-                job(*args)
-                self._serve_freed()
-            except Exception:  # pragma: no cover - a bug in ivy_async itself
-                logger.exception("ivy_async internal error in %s", job)
-            except BaseException as exc:
-                if isinstance(exc, self._cancelled_exc):
-                    raise
-                self._abort(exc)
-            finally:
-                self._ledger.pay()
-
-    async def _reactor(self) -> None:
-        while True:
-            self._drain_jobs()
-            self._reactor_idle = event = anyio.Event()
-            await event.wait()
-
-    # -- decisions -------------------------------------------------------------------------------
-
-    def _serve_freed(self) -> None:
-        """Serve the waiting line for the requirements freed so far (not during a tick's slices)."""
-        if not self._freed or self._in_step:
-            return
-        freed, self._freed = self._freed, []
-        if self._closing:
-            return
-        for run in self._arbiter.serve(freed):
-            self._grant(run)
-
-    def _grant(self, run: Run) -> None:
-        """``run`` gets its requirements: it begins or resumes once its predecessors stopped."""
-        resuming = run.state is RunState.SUSPENDED
-        run.state = RunState.RUNNING
-        run._since = self.time
-        run._epoch += 1
-        run.blocked_by = None
-        epoch = run._epoch
-        preds = self._arbiter.claim(run)
-        run._pending_preds = len(preds)
-        for pred in preds:
-            pred._drain_waiters.append((run, epoch))
-        if resuming and run._begun and self.events:
-            self.events.emit(Resumed(self.time, run))
-        if not preds:
-            self._enqueue(self._go, run, epoch)
-
-    def _suspend(self, run: Run, by: Run | None) -> None:
-        run.state = RunState.SUSPENDED
-        run._since = self.time
-        run._epoch += 1
-        run._paused = True
-        self._freed.extend(self._arbiter.release(run, keep_draining=run._begun))
-        self._arbiter.enqueue(run)
-        if self.events:
-            self.events.emit(Suspended(self.time, run, by=by))
-        if not run._begun:
-            return
-        if not run._draining:
-            run._draining = True
-            self._ledger.owe()  # paid when it has stopped (_stopped)
-        if run._activation is not None and run._activation.program is not None:
-            self._step_active.pop(run, None)
-            if run._timer is not None:
-                self._timers.cancel(run._timer)
-                run._timer = None
-        ledger = self._ledger
-        for strand in run._strands:
-            ledger.pay_hook(strand)  # a suspended run owes nothing (see _await_hook)
-        if run._executing:
-            run._suspend_when_quiet = True
-        else:
-            self._enqueue(self._suspension_hooks, run)
-
-    def _run_quiet(self, run: Run) -> None:
-        """The driver says ``run`` left its slice: its pending suspension hook may run now."""
-        self._enqueue(self._suspension_hooks, run)
-
-    def _cancel_run(self, run: Run) -> None:
-        if run.state is RunState.QUEUED:
-            self._end(run, RunState.CANCELLED, None)
-        elif run.state.live:
-            self._end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED)
-
-    def _end(
-        self,
-        run: Run,
-        state: RunState,
-        condition: EndCondition | None,
-        by: Run | None = None,
-        from_task: bool = False,
-    ) -> None:
-        """Decide that ``run`` ends; its hooks follow (in its task, or as a job)."""
-        prev = run.state
-        if not prev.live:
-            return
-        run.state = state
-        run._since = self.time
-        run._epoch += 1
-        run._end_condition = condition
-        if self._live.get(run.command) is run:
-            del self._live[run.command]
-        if prev is not RunState.RUNNING:
-            self._arbiter.withdraw(run)
-        else:
-            self._freed.extend(self._arbiter.release(run, keep_draining=run._begun))
-        run._paused = False
-        if self.events:
-            self.events.emit(Ended(self.time, run, state=state, condition=condition, by=by))
-        if not run._begun:
-            if not run._task_spawned:
-                self._finalize(run)
-            return  # the task, when it starts, sees the run is over and finalizes it
-        if not run._draining:
-            run._draining = True
-            self._ledger.owe()  # paid when it has stopped (_stopped)
-        activation = run._activation
-        assert activation is not None
-        if activation.program is not None:
-            self._step_active.pop(run, None)
-            if run._timer is not None:
-                self._timers.cancel(run._timer)
-                run._timer = None
-            self._enqueue(self._step_end_hooks, run)
-            return
-        for strand in run._strands:
-            if strand.resume_event is not None:
-                strand.resume_event.set()
-            if not from_task:
-                cancel_task = getattr(strand, "cancel_task", None)  # a group's child strand
-                if cancel_task is not None:
-                    cancel_task()
-        if not from_task and run._scope is not None:
-            run._scope.cancel()
-
-    def _fail(self, run: Run, exc: BaseException, from_task: bool = True) -> None:
-        if not run.state.live:
-            self._report(run, "while ending", exc)
-            return
-        run.exception = exc
-        self._report(run, "failed", exc)
-        if self.events:
-            self.events.emit(
-                Failed(
-                    self.time,
-                    run,
-                    exception=exc,
-                    where=run._scheduled_at,
-                    origin=run.command.origin,
-                )
-            )
-        self._end(run, RunState.FAILED, EndCondition.ERROR, from_task=from_task)
-
-    def _report(self, run: Run, what: str, exc: BaseException) -> None:
-        logger.error(
-            "command %r %s: %s: %s (scheduled at %s, created at %s)",
-            run.command.name,
-            what,
-            type(exc).__name__,
-            exc,
-            run._scheduled_at,
-            run.command.origin,
-            exc_info=exc if isinstance(exc, Exception) else None,  # Ctrl+C needs no traceback
-        )
-        if what != "failed" and self.events:
-            self.events.emit(HookFailed(self.time, run, what=what, exception=exc))
-        if self._propagate and isinstance(exc, Exception):
-            self._failures.append(exc)  # a BaseException is raised as itself (see _abort)
-
-    def _raise_failure(self) -> None:
-        if self._failures:
-            exc = self._failures[0]
-            self._failures.clear()
-            raise exc
-
-    # -- base exceptions: Ctrl+C stops the program -----------------------------------------------
-
-    def _raised(self, run: Run, exc: BaseException) -> None:
-        """User code of ``run`` raised ``exc``: that run fails; a BaseException stops everything."""
-        if isinstance(exc, self._cancelled_exc) and not isinstance(exc, Exception):
-            raise exc
-        self._fail(run, exc)
-        if not isinstance(exc, Exception):
-            self._abort(exc)
-
-    def _stops_program(self, exc: BaseException) -> bool:
-        """A KeyboardInterrupt, SystemExit...: not a failure, nor the backend's cancellation."""
-        return not isinstance(exc, (Exception, self._cancelled_exc))
-
-    def _abort(self, exc: BaseException, run: Run | None = None) -> None:
-        """``exc`` (``KeyboardInterrupt``, ``SystemExit``...) was raised in user code: stop.
-
-        Not a command failure: the program is being stopped. Every started run gets its one
-        terminal end (INTERRUPTED; the raiser's own run has already failed with ``end(ERROR)``),
-        nothing starts or resumes, and then the same exception leaves ``tick()``, ``settle()`` or
-        the ``async with`` block. The work is a job, so the decision that was running when the
-        exception arrived finishes first and the bookkeeping stays whole. ``run`` is the raiser's
-        run when the raiser is not that run's own task (a group's child): it fails at once.
-        """
-        if run is not None and run.state.live:
-            self._fail(run, exc, from_task=False)
-        if self._fatal is not None:
-            return  # the first one is the one that leaves; the shutdown is already on its way
-        self._fatal = exc
-        self._ledger.on_quiet = self._interrupt_host  # once every run has ended
-        logger.critical(
-            "%s raised in command code: stopping the scheduler (every run ends)",
-            type(exc).__name__,
-        )
-        self._enqueue(self._stop_everything)
-
-    def _stop_everything(self) -> None:
-        self._closing = True
-        if self._loop_scope is not None:
-            self._loop_scope.cancel()
-        self._cancel_everything()
-
-    def _interrupt_host(self) -> None:
-        """Every run has ended since the stop: interrupt the host unless a call will raise."""
-        if not self._fatal_delivered and self._host_calls == 0 and self._tg is not None:
-            self._tg.cancel_scope.cancel()  # the host's await ends; __aexit__ raises the exception
-
-    async def _raise_fatal(self) -> None:
-        fatal = self._fatal
-        if fatal is None:
-            return
-        if self._fatal_delivered:
-            raise SchedulerNotRunningError(
-                f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
-            ) from fatal
-        with anyio.CancelScope(shield=True):
-            await self._ledger.quiet()  # every run has ended, hooks included
-        self._fatal_delivered = True
-        raise fatal
-
-    # -- jobs: what follows a decision -----------------------------------------------------------
-
-    def _go(self, run: Run, epoch: int) -> None:
-        """All predecessors stopped: begin a fresh run, or resume a suspended one."""
-        if run._epoch != epoch or run.state is not RunState.RUNNING:
-            return
-        if run._begun:
-            self._resume_hooks(run, epoch)
-            return
-        run._paused = False  # suspended before it began: nothing to hold, it simply begins now
-        if run._task_spawned:
-            return  # its task has not run yet: it begins when it does, now that it may
-        held = self._record.enter(run, "start")  # a lazy command's factory runs here
-        try:
-            activation = run.command._activate(run)
-        except BaseException as exc:
-            self._raised(run, exc)
-            return
-        finally:
-            self._record.leave(held)
-        run._activation = activation
-        if self.events:
-            self.events.emit(Started(self.time, run))
-        if activation.body is not None:
-            strand = Strand(run)
-            self._ledger.owe_slice(strand)  # the start segment
-            run._strands.append(strand)
-            run._task_spawned = True
-            assert self._tg is not None
-            self._tg.start_soon(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
-            return
-        program = activation.program
-        assert program is not None
-        run._begun = True
-        started = perf_counter()
-        held = self._record.enter(run, "start")
-        try:
-            result = program.start()
-        except BaseException as exc:
-            self._raised(run, exc)
-            return
-        finally:
-            self._record.leave(held)
-            elapsed = perf_counter() - started
-            if elapsed > self._slow_threshold:
-                self._note_slow_slice(run, elapsed)
-        self._after_step(run, result)
-
-    async def _body_task(self, run: Run, strand: Strand) -> None:
-        if not run.state.live:  # ended before its task ever ran: no hooks at all
-            self._ledger.pay_slice(strand)
-            self._finalize(run)
-            return
-        if run.state is RunState.SUSPENDED:  # suspended before its task ran: begin when resumed
-            self._ledger.pay_slice(strand)
-            run._strands.remove(strand)
-            run._task_spawned = False
-            return
-        run._begun = True
-        activation = run._activation
-        assert activation is not None
-        assert activation.body is not None
-        outer: BaseException | None = None
-        try:
-            with anyio.CancelScope() as scope:
-                run._scope = scope
-                await drive(strand, activation.body(Context(run, strand)))
-        except self._cancelled_exc as exc:  # cancelled from outside the scheduler
-            outer = exc
-            if run.state.live:
-                self._end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
-        except BaseException as exc:
-            self._raised(run, exc)
-        else:
-            if run.state.live:
-                self._end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
-        self._ledger.pay_slice(strand)  # (the driver has paid it on every exit)
-        with anyio.CancelScope(shield=True):
-            tail = run._hook_tail
-            if tail is not None:  # a suspension or resume hook still running goes first
-                await tail.wait()
-            condition = run._end_condition or EndCondition.INTERRUPTED
-            pending = self._call_hooks(run, self._terminal_calls(run, condition))
-            for label, awaitable in pending:
-                await self._await_hook(run, label, awaitable)
-        self._stopped(run, terminal=True)
-        self._serve_freed()
-        if outer is not None:
-            raise outer
-
-    def _suspension_hooks(self, run: Run) -> None:
-        if not run.state.live or not run._draining:
-            return  # ended meanwhile: the terminal path stops it
-        calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
-        if not run._hooks_suspended:
-            run._hooks_suspended = True
-            activation = run._activation
-            assert activation is not None
-            if activation.program is not None:
-                calls.append(("suspend", activation.program.suspend, ()))
-            for frame in reversed(run._frames):
-                if frame.program is not None:
-                    calls.append(("suspend", frame.program.suspend, ()))
-                if frame.on_end is not None:
-                    calls.append(("end(SUSPENDED)", frame.on_end, (EndCondition.SUSPENDED,)))
-            if activation.on_end is not None:
-                calls.append(("end(SUSPENDED)", activation.on_end, (EndCondition.SUSPENDED,)))
-        self._hooks_then(run, calls, self._suspension_done)
-
-    def _suspension_done(self, run: Run) -> None:
-        if run.state.live and run._draining:
-            self._stopped(run, terminal=False)
-
-    def _resume_hooks(self, run: Run, epoch: int) -> None:
-        calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
-        if run._hooks_suspended:
-            run._hooks_suspended = False
-            activation = run._activation
-            assert activation is not None
-            if activation.on_resume is not None:
-                calls.append(("resume", activation.on_resume, ()))
-            for frame in run._frames:
-                if frame.on_resume is not None:
-                    calls.append(("resume", frame.on_resume, ()))
-                if frame.program is not None:
-                    calls.append(("resume", frame.program.resume, ()))
-            if activation.program is not None:
-                calls.append(("resume", activation.program.resume, ()))
-
-        def unpause(run: Run) -> None:
-            if run._epoch != epoch or run.state is not RunState.RUNNING:
-                return
-            run._paused = False
-            ledger = self._ledger
-            for strand in run._strands:
-                if strand.resume_event is not None:
-                    ledger.owe_slice(strand)  # owed: until it is parked at the gate again
-                    strand.resume_event.set()
-                elif strand.hook_owed:
-                    ledger.owe_hook(strand)  # its hook, not held meanwhile, is owed again
-            activation = run._activation
-            if activation is not None and activation.program is not None:
-                wake_at = run._wake_at
-                if wake_at is None or wake_at <= self.time:
-                    self._step_active[run] = None
-                else:
-                    run._timer = self._timers.wake_run_at(run, wake_at)
-
-        self._hooks_then(run, calls, unpause)
-
-    def _step_end_hooks(self, run: Run) -> None:
-        condition = run._end_condition or EndCondition.INTERRUPTED
-        self._hooks_then(run, self._terminal_calls(run, condition), self._stopped_terminal)
-
-    def _stopped_terminal(self, run: Run) -> None:
-        self._stopped(run, terminal=True)
-        self._serve_freed()
-
-    def _terminal_calls(
-        self, run: Run, condition: EndCondition
-    ) -> list[tuple[str, Callable[..., Any], tuple[Any, ...]]]:
-        activation = run._activation
-        assert activation is not None
-        label = f"end({condition.name})"
-        calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
-        if activation.program is not None:
-            calls.append(("stop", activation.program.stop, (condition,)))
-        if activation.on_end is not None:
-            calls.append((label, activation.on_end, (condition,)))
-        return calls
-
-    # -- hooks -----------------------------------------------------------------------------------
-
-    def _call_hooks(
-        self, run: Run, calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]]
-    ) -> list[tuple[str, Awaitable[Any]]]:
-        """Call each hook; report the ones that raise; return the awaitables still to await.
-
-        A suspension or resume hook is skipped once the run has ended (an earlier hook in the
-        line may have cancelled it).
-        """
-        pending: list[tuple[str, Awaitable[Any]]] = []
-        for label, fn, args in calls:
-            if label in _PASSING and not run.state.live:
-                continue
-            held = self._record.enter(run, label)
-            try:
-                result = fn(*args)
-            except BaseException as exc:
-                if isinstance(exc, self._cancelled_exc):
-                    raise
-                self._report(run, f"raised in {label}", exc)
-                if not isinstance(exc, Exception):
-                    self._abort(exc)
-                continue
-            finally:
-                self._record.leave(held)
-            if inspect.isawaitable(result):
-                pending.append((label, result))
-        return pending
-
-    def _hooks_then(
-        self,
-        run: Run,
-        calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]],
-        then: Callable[[Run], None],
-    ) -> None:
-        tail = run._hook_tail
-        if tail is not None:
-            # An async hook of this run is still running: these wait their turn, so a run's
-            # hooks never overlap and run in the order they were decided (and whoever waits
-            # for this run to stop waits for all of them).
-            run._hook_tail = done = anyio.Event()
-            assert self._tg is not None
-            self._ledger.start_owed(
-                self._tg, self._await_hooks_then, run, [], then, done, tail, calls
-            )
-            return
-        pending = self._call_hooks(run, calls)
-        if not pending:
-            then(run)
-            return
-        run._hook_tail = done = anyio.Event()
-        assert self._tg is not None
-        self._ledger.start_owed(self._tg, self._await_hooks_then, run, pending, then, done)
-
-    async def _await_hooks_then(
-        self,
-        run: Run,
-        pending: list[tuple[str, Awaitable[Any]]],
-        then: Callable[[Run], None],
-        done: anyio.Event,
-        after: anyio.Event | None = None,
-        calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] | None = None,
-    ) -> None:
-        inside.set(Inside(run, None))  # a hook's task runs the run's code too
-        try:
-            with anyio.CancelScope(shield=True):
-                if after is not None:
-                    await after.wait()
-                    pending = self._call_hooks(run, calls or [])
-                for label, awaitable in pending:
-                    if label in _PASSING and not run.state.live:
-                        # Ended before this async suspension or resume hook began: none of the
-                        # hook's code runs (its terminal end hook comes next).
-                        close = getattr(awaitable, "close", None)
-                        if callable(close):
-                            close()
-                        continue
-                    await self._await_hook(run, label, awaitable)
-            then(run)
-            self._serve_freed()
-        finally:
-            if run._hook_tail is done:
-                run._hook_tail = None
-            done.set()
-
-    async def _await_hook(
-        self, run: Run, label: str, awaitable: Awaitable[Any], strand: Strand | None = None
-    ) -> None:
-        """Await one async hook, bounded by ``hook_timeout``; report failures, never raise.
-
-        The hook is owed work (the ledger) while it runs: a child's hook awaited inside a body
-        would otherwise look like a foreign await, and the tick would return before it (and the
-        hand-off to the next child) had happened. Inside a body (``strand`` given) it is owed
-        only while the run is not suspended: suspending the run releases it (``_suspend``) and
-        the driver owes it again when the run continues.
-        """
-        ledger = self._ledger
-        if strand is None:
-            with ledger.owing():
-                scope = await self._await_bounded(run, label, awaitable)
-        else:
-            strand.hook_owed = True
-            try:
-                if not run._paused:
-                    ledger.owe_hook(strand)
-                scope = await self._await_bounded(run, label, awaitable)
-            finally:
-                strand.hook_owed = False
-                ledger.pay_hook(strand)
-        if scope.cancelled_caught:
-            self._report(run, "hung", HookTimeoutError(label, run.command.name, self._hook_timeout))
-
-    async def _await_bounded(
-        self, run: Run, label: str, awaitable: Awaitable[Any]
-    ) -> anyio.CancelScope:
-        with anyio.move_on_after(self._hook_timeout) as scope:
-            try:
-                await self._record.watched(run, label, awaitable)
-            except self._cancelled_exc:
-                raise
-            except BaseException as exc:
-                self._report(run, f"raised in {label}", exc)
-                if not isinstance(exc, Exception):
-                    self._abort(exc)
-        return scope
-
-    # -- stopping --------------------------------------------------------------------------------
-
-    def _stopped(self, run: Run, terminal: bool) -> None:
-        """``run`` has stopped executing: release the handover to whoever waits for it."""
-        if run._draining:
-            run._draining = False
-            self._ledger.pay()  # owed since it began to drain (_suspend, _end)
-        self._arbiter.stopped(run)
-        waiters, run._drain_waiters = run._drain_waiters, []
-        for waiter, epoch in waiters:
-            if waiter._epoch == epoch:
-                waiter._pending_preds -= 1
-                if waiter._pending_preds == 0:
-                    self._enqueue(self._go, waiter, epoch)
-        if terminal:
-            self._finalize(run)
-
-    def _finalize(self, run: Run) -> None:
-        run._finalized = True
-        run._activation = None if run._activation is None else run._activation
-        run._strands.clear()
-        run._frames.clear()
-        if run._done_event is not None:
-            run._done_event.set()
+            fatal.host_calls -= 1
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        core.lifecycle.raise_failure()

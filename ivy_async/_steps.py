@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Awaitable, Callable, Iterable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ._command import Activation, Command, Step, _class_api_kind
 from ._enums import EndCondition, GroupKind, RunState
+from ._hooks import HookCall, end_calls
+from ._outcome import won_early
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -78,28 +80,22 @@ def _begin(run: Run, child: Command, owner: object) -> Activation:
     return activation
 
 
-def _end_calls(run: Run, activation: Activation, condition: EndCondition) -> list[Any]:
+def _end_calls(run: Run, activation: Activation, condition: EndCondition) -> list[HookCall]:
     """Take ``activation`` off the frames; return the calls of its end hooks."""
     if activation in run._frames:
         run._frames.remove(activation)
-    calls: list[tuple[str, Callable[..., Any], tuple[Any, ...]]] = []
-    name = activation.command.name if activation.command is not None else "child"
-    if activation.program is not None and condition is not EndCondition.NATURALLY:
-        calls.append((f"stop of {name!r}", activation.program.stop, (condition,)))
-    if activation.on_end is not None:
-        calls.append((f"end({condition.name}) of {name!r}", activation.on_end, (condition,)))
-    return calls
+    return end_calls(activation, condition, frame=True)
 
 
 def _end_now(run: Run, activations: Iterable[Activation], condition: EndCondition) -> None:
     """End children in the middle of a step. Their hooks join the run's own line of hooks, so
     they run in order and never overlap; an async one (a plain function that returned an
     awaitable) is awaited in a counted task, since a step cannot await."""
-    calls: list[Any] = []
+    calls: list[HookCall] = []
     for activation in activations:
         calls += _end_calls(run, activation, condition)
     if calls:
-        run._sched._hooks_then(run, calls, _nothing)
+        run._sched._hooks.then(run, calls, _nothing)
 
 
 def _end_later(
@@ -107,16 +103,12 @@ def _end_later(
 ) -> Awaitable[None] | None:
     """End children from ``stop()``, itself called in the run's line of hooks: the scheduler
     awaits what this returns before the handover."""
-    calls: list[Any] = []
+    calls: list[HookCall] = []
     for activation in activations:
         calls += _end_calls(run, activation, condition)
-    pending = run._sched._call_hooks(run, calls)
-    return _await_all(run, pending) if pending else None
-
-
-async def _await_all(run: Run, pending: list[Any]) -> None:
-    for label, awaitable in pending:
-        await run._sched._await_hook(run, label, awaitable)
+    hooks = run._sched._hooks
+    pending = hooks.call(run, calls)
+    return hooks.await_all(run, pending) if pending else None
 
 
 def _nothing(run: Run) -> None:
@@ -274,12 +266,7 @@ class GroupProgram:
             slot.wake = None if result is False else float(result)
 
     def _determined(self) -> bool:
-        slots = self._slots
-        if self._kind is GroupKind.RACE:
-            return any(slot.done for slot in slots)
-        if self._kind is GroupKind.DEADLINE:
-            return bool(slots) and slots[0].done
-        return False
+        return won_early(self._kind, [slot.done for slot in self._slots])
 
     def _outcome(self) -> Step:
         active = [slot for slot in self._slots if not slot.done]

@@ -16,8 +16,6 @@ import math
 from collections.abc import Callable, Hashable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
-import anyio
-
 from ._command import Command, Step, StepProgram, check_command
 from ._compose import race, sequence_of
 from ._enums import EndCondition
@@ -305,34 +303,14 @@ def lazy(
     return Command._from_body(body, name=name, requires=declared, priority=top)
 
 
-class _DoneSignal:
-    """Stands in for a run's done event: before waking its waiters, counts the proxies waiting
-    on it (so the tick in which the inner run ends waits for them to finish too)."""
-
-    __slots__ = ("callbacks", "event")
-
-    def __init__(self, event: anyio.Event) -> None:
-        self.event = event
-        self.callbacks: list[Callable[[], None]] = []
-
-    def set(self) -> None:
-        callbacks, self.callbacks = self.callbacks, []
-        for callback in callbacks:
-            callback()
-        self.event.set()
-
-    async def wait(self) -> None:
-        await self.event.wait()
-
-
 async def _wait_counted(ctx: Context, inner: Run) -> None:
-    """Wait until ``inner`` is over (its end hook returned); the wake-up is a counted slice."""
+    """Wait until ``inner`` is over (its end hook returned); the wake-up is a counted slice.
+
+    The run's end owes this body's slice before it wakes it, so the tick in which the inner run
+    ends waits for the proxy to finish too.
+    """
     if inner._finalized:
         return
-    signal: Any = inner._done_event
-    if not isinstance(signal, _DoneSignal):
-        signal = _DoneSignal(signal if signal is not None else anyio.Event())
-        inner._done_event = signal
     strand = ctx._strand
     ledger = ctx._sched._ledger
 
@@ -340,12 +318,11 @@ async def _wait_counted(ctx: Context, inner: Run) -> None:
         if strand.resume_event is None:
             ledger.owe_slice(strand)
 
-    signal.callbacks.append(count)
+    forget = inner._on_done(count)
     try:
-        await signal.wait()
+        await inner.wait()
     finally:
-        if count in signal.callbacks:
-            signal.callbacks.remove(count)
+        forget()
 
 
 def proxy(cmd: Command) -> Command:

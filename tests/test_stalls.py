@@ -27,6 +27,7 @@ from pathlib import Path
 import anyio
 import pytest
 
+import ivy_async
 from ivy_async import (
     Command,
     Context,
@@ -815,7 +816,7 @@ async def test_the_watchdog_never_raises_into_ivy_asyncs_own_code() -> None:
         await sched.settle()
         sched.cancel_all()
         await sched.settle()
-    assert callers[0].endswith("_scheduler.py")
+    assert Path(callers[0]).parent == Path(ivy_async.__file__).parent  # ivy_async's own code
     [site] = sites
     assert not site.raisable
     assert site.where == "<no user code>"  # ivy_async's task ran the hook: no user code below

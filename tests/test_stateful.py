@@ -1221,7 +1221,7 @@ class World:
                 self.compare(before, where)
             return run
         rec = self.register(cmd, run)
-        if self.closing or sched._closing:
+        if self.closing or sched._core.closing:
             if run.state is not RunState.REJECTED:
                 self.fail(f"{where}: schedule({rec}) during shutdown was not rejected")
             return run

@@ -1,0 +1,100 @@
+"""Base exceptions: a ``KeyboardInterrupt`` or ``SystemExit`` raised in user code stops the program.
+
+Not a command failure: the program is being stopped. Every started run gets its one terminal end
+(INTERRUPTED; the raiser's own run has already failed with ``end(ERROR)``), nothing starts or
+resumes, and then the same exception leaves ``tick()``, ``settle()`` or the ``async with`` block,
+whichever host call comes first; if none is waiting, the host is interrupted once every run has
+ended.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import TYPE_CHECKING
+
+import anyio
+
+from ._errors import SchedulerNotRunningError
+
+if TYPE_CHECKING:
+    from ._core import Core
+    from ._run import Run
+
+__all__ = ["Fatal"]
+
+logger = logging.getLogger("ivy_async")
+
+
+class Fatal:
+    """The first base exception raised in user code, and how it leaves (see the module)."""
+
+    __slots__ = ("_core", "delivered", "exc", "host_calls")
+
+    def __init__(self, core: Core) -> None:
+        self._core = core
+        self.exc: BaseException | None = None
+        """The first one (None: none yet)."""
+        self.delivered = False
+        """Whether a host call has raised it yet."""
+        self.host_calls = 0
+        """Host calls (tick, settle, the exit) running now: one of them will raise it."""
+
+    def stops_program(self, exc: BaseException) -> bool:
+        """A KeyboardInterrupt, SystemExit...: not a failure, nor the backend's cancellation."""
+        return not isinstance(exc, (Exception, self._core.cancelled_exc))
+
+    def raised(self, run: Run, exc: BaseException) -> None:
+        """User code of ``run`` raised ``exc``: that run fails; a BaseException stops everything."""
+        if isinstance(exc, self._core.cancelled_exc) and not isinstance(exc, Exception):
+            raise exc
+        self._core.lifecycle.fail(run, exc)
+        if not isinstance(exc, Exception):
+            self.abort(exc)
+
+    def abort(self, exc: BaseException, run: Run | None = None) -> None:
+        """``exc`` (``KeyboardInterrupt``, ``SystemExit``...) was raised in user code: stop.
+
+        The work is a job, so the decision that was running when the exception arrived finishes
+        first and the bookkeeping stays whole. ``run`` is the raiser's run when the raiser is not
+        that run's own task (a group's child): it fails at once.
+        """
+        lifecycle = self._core.lifecycle
+        if run is not None and run.state.live:
+            lifecycle.fail(run, exc, from_task=False)
+        if self.exc is not None:
+            return  # the first one is the one that leaves; the shutdown is already on its way
+        self.exc = exc
+        self._core.ledger.on_quiet = self.interrupt_host  # once every run has ended
+        logger.critical(
+            "%s raised in command code: stopping the scheduler (every run ends)",
+            type(exc).__name__,
+        )
+        lifecycle.enqueue(self.stop_everything)
+
+    def stop_everything(self) -> None:
+        """The stop's job: close, stop the periodic loop, end every run."""
+        core = self._core
+        core.closing = True
+        if core.loop_scope is not None:
+            core.loop_scope.cancel()
+        core.lifecycle.cancel_everything()
+
+    def interrupt_host(self) -> None:
+        """Every run has ended since the stop: interrupt the host unless a call will raise."""
+        tg = self._core.tg
+        if not self.delivered and self.host_calls == 0 and tg is not None:
+            tg.cancel_scope.cancel()  # the host's await ends; __aexit__ raises the exception
+
+    async def raise_fatal(self) -> None:
+        """Raise the exception in this host call, once every run has ended (hooks included)."""
+        fatal = self.exc
+        if fatal is None:
+            return
+        if self.delivered:
+            raise SchedulerNotRunningError(
+                f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
+            ) from fatal
+        with anyio.CancelScope(shield=True):
+            await self._core.ledger.quiet()  # every run has ended, hooks included
+        self.delivered = True
+        raise fatal

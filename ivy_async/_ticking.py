@@ -1,0 +1,275 @@
+"""The tick, the periodic loop, step programs, and the tick statistics and reports.
+
+One tick: the pre-tick hooks (bindings, defaults, mirrors), then every parked strand, due timer
+and true predicate is released and every step program owed a step is stepped, inline; the tick
+waits for the released slices (the ledger) and serves the waiting line once, after them. The
+periodic loop ticks on an exact grid of the period, skipping missed ticks rather than running
+them back to back, and reports overruns and clock steps.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from time import perf_counter
+from typing import TYPE_CHECKING
+
+import anyio.lowlevel
+
+from ._clock import Clock, TickGrid
+from ._enums import EndCondition, RunState
+from ._events import ClockStep, Tick, TickOverrun
+from ._snapshot import TickStatistics
+
+if TYPE_CHECKING:
+    from ._core import Core
+    from ._run import Run
+
+__all__ = ["Ticker"]
+
+logger = logging.getLogger("ivy_async")
+
+
+class Ticker:
+    """Ticks one scheduler (see the module docstring) and keeps its tick statistics."""
+
+    __slots__ = (
+        "_core",
+        "_slowest",
+        "count",
+        "last",
+        "max",
+        "overruns",
+        "period",
+        "pre_tick",
+        "slow_threshold",
+        "ticking",
+        "total",
+    )
+
+    def __init__(self, core: Core, period: float | None, slow_threshold: float) -> None:
+        self._core = core
+        self.period = period
+        self.slow_threshold = slow_threshold
+        """A slice or step longer than this is named in an overrun's report."""
+        self.pre_tick: list[Callable[[], None]] = []
+        """Called at the start of every tick, in order (bindings, defaults, mirrors)."""
+        self.ticking = False
+        self.count = 0
+        self.total = 0.0
+        self.last = 0.0
+        self.max = 0.0
+        self.overruns = 0
+        self._slowest: list[tuple[float, str]] = []
+
+    def add_pre_tick(self, fn: Callable[[], None]) -> Callable[[], None]:
+        """Call ``fn()`` at the start of every tick; returns what stops that (idempotent)."""
+        hooks = self.pre_tick
+        hooks.append(fn)
+
+        def remove() -> None:
+            if fn in hooks:
+                hooks.remove(fn)
+
+        return remove
+
+    def statistics(self) -> TickStatistics:
+        """The tick statistics of now."""
+        count = self.count
+        return TickStatistics(
+            count=count,
+            last=self.last,
+            mean=self.total / count if count else 0.0,
+            max=self.max,
+            overruns=self.overruns,
+            period=self.period,
+        )
+
+    async def tick(self) -> None:
+        """One tick (see the module docstring)."""
+        core = self._core
+        sched = core.sched
+        lifecycle = core.lifecycle
+        ledger = core.ledger
+        self.ticking = True
+        tick_time = sched.time
+        started = perf_counter()
+        self._slowest.clear()
+        try:
+            self._pre_tick()
+            lifecycle.serve_freed()
+            yielded = await ledger.quiet()  # start segments of runs started so far
+            core.in_step = True
+            try:
+                now = sched.time
+                due: list[Run] = []
+                held = core.record.enter("wait_until predicates", None)
+                try:
+                    # One count at a time: each release has already marked its strands counted.
+                    ledger.owe(core.gate.release())
+                    ledger.owe(core.timers.release_due(now, due))
+                    ledger.owe(core.timers.poll_predicates())
+                finally:
+                    core.record.leave(held)
+                self.step_programs(due)
+                yielded = await ledger.quiet() or yielded
+            finally:
+                core.in_step = False
+            lifecycle.serve_freed()
+            yielded = await ledger.quiet() or yielded
+            if not yielded:
+                await anyio.lowlevel.checkpoint()
+        finally:
+            self.ticking = False
+            elapsed = perf_counter() - started
+            self.count += 1
+            self.last = elapsed
+            self.total += elapsed
+            self.max = max(self.max, elapsed)
+            if core.events:
+                core.events.emit(Tick(tick_time, None, tick=self.count, duration=elapsed))
+
+    def _pre_tick(self) -> None:
+        """Steps 1-2: bindings, defaults (and whatever else asked to run first)."""
+        record = self._core.record
+        fatal = self._core.fatal
+        held = record.enter("bindings", None)
+        try:
+            for hook in self.pre_tick:
+                try:
+                    hook()
+                except BaseException as exc:
+                    if not fatal.stops_program(exc):
+                        raise
+                    fatal.abort(exc)
+        finally:
+            record.leave(held)
+
+    async def periodic(self, clock: Clock) -> None:
+        """Tick every period until the loop's scope is cancelled or the program stops."""
+        core = self._core
+        period = self.period
+        assert period is not None
+        assert core.loop_scope is not None
+        fatal = core.fatal
+        with core.loop_scope:
+            try:
+                # Tick k is due at anchor + k * period, computed exactly (TickGrid): never
+                # summed, so the grid does not drift, nor multiplied in floats, which is a hair
+                # off at some ticks (23 * (1 / 60) < 23 / 60): virtual time lands exactly on
+                # the grid, and a sleep of a whole number of periods ends at its tick.
+                grid = TickGrid(clock.now(), period)
+                k = 0
+                while fatal.exc is None:
+                    await self.tick()
+                    if self.last > period:
+                        self._report_overrun(period)
+                    k += 1
+                    now = clock.now()
+                    late = now - grid.at(k)
+                    if late > 0:
+                        # Keep the phase, skip the missed ticks: never run ticks back to back.
+                        if late > period and self.last <= period:
+                            self._report_clock_step(late)  # not a slow tick: time jumped
+                        k = grid.first_after(now)
+                    elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
+                        # The clock stepped back: waiting for the old grid would stall the loop
+                        # for the size of the step. Start a new grid at the new time instead.
+                        self._report_clock_step(late + period)
+                        grid, k = TickGrid(now, period), 1
+                    await clock.sleep_until(grid.at(k))
+            except BaseException as exc:
+                if not fatal.stops_program(exc):
+                    raise
+                fatal.abort(exc)  # a clock or user code in the tick raised it: stop the program
+
+    def _report_overrun(self, period: float) -> None:
+        self.overruns += 1
+        slowest = tuple((name, dt) for dt, name in sorted(self._slowest, reverse=True))
+        named = (
+            ", ".join(f"{name} ({dt * 1e3:.1f} ms)" for name, dt in slowest) or "no single slice"
+        )
+        logger.warning(
+            "tick %d took %.1f ms (period %.1f ms); slowest slices: %s",
+            self.count,
+            self.last * 1e3,
+            period * 1e3,
+            named,
+        )
+        events = self._core.events
+        if events:
+            events.emit(
+                TickOverrun(
+                    self._core.sched.time,
+                    None,
+                    tick=self.count,
+                    period=period,
+                    actual=self.last,
+                    slowest=slowest,
+                )
+            )
+
+    def _report_clock_step(self, step: float) -> None:
+        event = ClockStep(self._core.sched.time, None, step=step)
+        logger.warning("%s", event)
+        if self._core.events:
+            self._core.events.emit(event)
+
+    def note_slow_slice(self, run: Run, elapsed: float) -> None:
+        """A slice of ``run`` took longer than ``slow_threshold``: keep the three slowest."""
+        watch = self._core.watch
+        if watch is not None and watch._pending:
+            watch.flush()  # the stall watchdog reported this slice while it ran
+        slowest = self._slowest
+        slowest.append((elapsed, run.command.name))
+        if len(slowest) > 3:
+            slowest.sort(reverse=True)
+            del slowest[3:]
+
+    def step_programs(self, due: list[Run]) -> None:
+        """Step every step program owed a step this tick, inline (the fast path)."""
+        core = self._core
+        active = core.step_active
+        batch = list(active)
+        batch.extend(due)
+        watch = core.watch
+        raised = core.fatal.raised
+        for run in batch:
+            if run.state is not RunState.RUNNING or run._paused:
+                continue
+            program = run._activation.program  # type: ignore[union-attr]
+            started = perf_counter()
+            if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
+                watch.since = started
+                watch.what = "step"
+                watch.who = run
+            try:
+                result = program.step()  # type: ignore[union-attr]
+            except BaseException as exc:
+                raised(run, exc)
+                continue
+            finally:
+                if watch is not None:
+                    watch.who = watch.what = None
+                elapsed = perf_counter() - started
+                if elapsed > self.slow_threshold:
+                    self.note_slow_slice(run, elapsed)
+            if result is not False or run not in active:  # a timer-woken program may ask
+                self.after_step(run, result)  # for every tick from now on
+
+    def after_step(self, run: Run, result: bool | float) -> None:
+        """Act on what a step program said: finished, step again, or sleep until a deadline."""
+        core = self._core
+        if result is True:
+            if run.state is RunState.RUNNING or run.state is RunState.SUSPENDED:
+                core.lifecycle.end(run, RunState.FINISHED, EndCondition.NATURALLY)
+            return
+        if result is False:
+            run._wake_at = None
+            if run.state is RunState.RUNNING and not run._paused:
+                core.step_active[run] = None
+            return
+        core.step_active.pop(run, None)
+        run._wake_at = float(result)
+        if run.state is RunState.RUNNING and not run._paused:
+            run._timer = core.timers.wake_run_at(run, run._wake_at)

@@ -140,9 +140,9 @@ def tables(sched: Scheduler) -> dict[str, int]:
     timers = sched._timers.table_sizes()
     return {
         "live": len(sched._live),
-        "step_active": len(sched._step_active),
-        "jobs": len(sched._jobs),
-        "quiet_events": len(sched._quiet_events),
+        "step_active": len(sched._core.step_active),
+        "jobs": len(sched._core.lifecycle.jobs),
+        "quiet_events": sched._ledger.statistics().waiters,
         **arbiter.table_sizes(),
         # The heap keeps cancelled entries until it compacts (bounded); count both.
         "timer_heap": timers["timers"],

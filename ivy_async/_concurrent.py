@@ -40,10 +40,10 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ._context import Context
+from ._context import Context, drive_program, end_frame
 from ._driver import Strand, drive
 from ._enums import EndCondition, GroupKind
-from ._inline import _drive_program, _end_frame
+from ._outcome import won, won_early
 
 if TYPE_CHECKING:
     from ._command import Command
@@ -215,9 +215,8 @@ class Group:
             return
         self.signalled = True
         root = self.root
-        if not root.counted and root.resume_event is None:
-            root.counted = True
-            self.sched._busy += 1
+        if root.resume_event is None:
+            self.sched._ledger.owe_slice(root)
         self.wake.set()
 
     def _quiet(self) -> bool:
@@ -243,20 +242,13 @@ class Group:
             self._decide(None)
 
     def _won(self) -> bool:
-        status = self.status
-        if self.kind is GroupKind.RACE:
-            return _Status.FINISHED in status
-        if self.kind is GroupKind.DEADLINE:
-            return status[0] is _Status.FINISHED
-        return all(state is _Status.FINISHED for state in status)
+        return won(self.kind, [state is _Status.FINISHED for state in self.status])
 
     def _determined(self) -> bool:
         """The outcome is known already, so no further child may start."""
-        return (
-            self.decided
-            or _Status.FAILED in self.status
-            or (self.kind is not GroupKind.PARALLEL and self._won())
-        )
+        if self.decided or _Status.FAILED in self.status:
+            return True
+        return won_early(self.kind, [state is _Status.FINISHED for state in self.status])
 
     def _decide(self, failure: BaseException | None) -> None:
         self.decided = True
@@ -277,9 +269,8 @@ class Group:
         scope = self.scopes[i]
         assert strand is not None
         assert scope is not None
-        if not strand.counted and strand.resume_event is None:
-            strand.counted = True  # its unwinding slice is owed in this tick
-            self.sched._busy += 1
+        if strand.resume_event is None:
+            self.sched._ledger.owe_slice(strand)  # its unwinding slice is owed in this tick
         scope.cancel()
 
     # -- the tree of groups in one run -----------------------------------------------------------
@@ -325,15 +316,13 @@ class Group:
             self.next += 1
             run = self.run_
             strand = _ChildStrand(run, self, i)
-            strand.counted = True  # its start segment, like a root's
-            self.sched._busy += 1
+            self.sched._ledger.owe_slice(strand)  # its start segment, like a root's
             run._strands.append(strand)
             self.strands[i] = strand
             scope = self.scopes[i] = anyio.CancelScope()
             self.live += 1
-            tg = self.sched._tg
-            assert tg is not None
-            tg.start_soon(self._child_task, strand, scope, name=f"ivy_async: {run.command.name}")
+            name = f"ivy_async: {run.command.name}"
+            self.sched._spawn(self._child_task, strand, scope, name=name)
             return
         self._release_hold()  # the chain is complete
 
@@ -371,9 +360,7 @@ class Group:
             with scope:
                 await drive(strand, self._child(strand))
         finally:
-            if strand.counted:  # pragma: no cover - the driver un-counts on every exit
-                strand.counted = False
-                self.sched._slice_done()
+            self.sched._ledger.pay_slice(strand)  # (the driver has paid it on every exit)
             if strand in run._strands:
                 run._strands.remove(strand)
             self.live -= 1
@@ -408,7 +395,7 @@ class Group:
         activation.parent = self.frame
         ctx = Context(run, strand, activation)
         body = activation.body
-        coro = body(ctx) if body is not None else _drive_program(ctx, activation)
+        coro = body(ctx) if body is not None else drive_program(ctx, activation)
         run._frames.append(activation)
         self.status[i] = _Status.RUNNING
         condition = EndCondition.INTERRUPTED
@@ -428,7 +415,7 @@ class Group:
             if activation in run._frames:
                 run._frames.remove(activation)
             with anyio.CancelScope(shield=True):
-                await _end_frame(sched, run, activation, condition, strand)
+                await end_frame(sched, run, activation, condition, strand)
             if error is not None and self.decided:
                 sched._report(run, f"child {self.children[i].name!r} raised while ending", error)
                 error = None  # reported: the cancellation branch of run() must not repeat it

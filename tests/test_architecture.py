@@ -43,9 +43,9 @@ Key = tuple[str, str]
 # (file, qualified name of the function or class).
 LONG_DEFINITIONS: frozenset[Key] = frozenset(
     {
-        ("_scheduler.py", "Scheduler"),  # the scheduler is being split into smaller classes
         ("_command.py", "Command"),  # the builder and the class API share one class for now
         ("_driver.py", "drive"),  # the driver loop is moving into the backends package
+        ("_reactor.py", "Lifecycle"),
         ("examples/demo.py", "build_commands"),  # the demo's commands, one after the other
     }
 )
@@ -54,8 +54,8 @@ LONG_DEFINITIONS: frozenset[Key] = frozenset(
 BACKEND_COMPARISONS: frozenset[Key] = frozenset(
     {
         # The driver and the tick gate and timers are moving into ivy_async/_backends/.
-        ("_driver.py", "drive"),
         ("_driver.py", "_next_tick"),
+        ("_driver.py", "drive"),
         ("_park.py", "TickGate.bind"),
         ("_park.py", "TickGate.release"),
         ("_park.py", "TickGate.wait"),
@@ -71,32 +71,28 @@ BACKEND_COMPARISONS: frozenset[Key] = frozenset(
 PRIVATE_WRITES: frozenset[Key] = frozenset(
     {
         ("_arbiter.py", "_seq"),
-        ("_concurrent.py", "_busy"),
         ("_driver.py", "_asyncio_future_blocking"),  # asyncio's own future protocol
-        ("_driver.py", "_busy"),
         ("_driver.py", "_executing"),
         ("_driver.py", "_suspend_when_quiet"),
-        ("_inline.py", "_frame"),
+        ("_hooks.py", "_hook_tail"),
         ("_park.py", "_wake_at"),
-        ("_scheduler.py", "_activation"),
-        ("_scheduler.py", "_begun"),
-        ("_scheduler.py", "_drain_waiters"),
-        ("_scheduler.py", "_draining"),
-        ("_scheduler.py", "_end_condition"),
-        ("_scheduler.py", "_epoch"),
-        ("_scheduler.py", "_finalized"),
-        ("_scheduler.py", "_hook_tail"),
-        ("_scheduler.py", "_hooks_suspended"),
-        ("_scheduler.py", "_paused"),
-        ("_scheduler.py", "_pending_preds"),
-        ("_scheduler.py", "_scope"),
-        ("_scheduler.py", "_since"),
-        ("_scheduler.py", "_suspend_when_quiet"),
-        ("_scheduler.py", "_task_spawned"),
-        ("_scheduler.py", "_timer"),
-        ("_scheduler.py", "_wake_at"),
-        ("_utilities.py", "_busy"),
-        ("_utilities.py", "_done_event"),
+        ("_reactor.py", "_activation"),
+        ("_reactor.py", "_begun"),
+        ("_reactor.py", "_drain_waiters"),
+        ("_reactor.py", "_draining"),
+        ("_reactor.py", "_end_condition"),
+        ("_reactor.py", "_epoch"),
+        ("_reactor.py", "_finalized"),
+        ("_reactor.py", "_hooks_suspended"),
+        ("_reactor.py", "_paused"),
+        ("_reactor.py", "_pending_preds"),
+        ("_reactor.py", "_scope"),
+        ("_reactor.py", "_since"),
+        ("_reactor.py", "_suspend_when_quiet"),
+        ("_reactor.py", "_task_spawned"),
+        ("_reactor.py", "_timer"),
+        ("_ticking.py", "_timer"),
+        ("_ticking.py", "_wake_at"),
     }
 )
 

@@ -75,7 +75,7 @@ class Strand:
         self.park_gen = -1
         # Set while the strand holds a result: the resumption or the run's end sets it.
         self.resume_event: anyio.Event | _Hold | None = None
-        self.task: Any = None  # trio: the strand's task, for the gate (see _park)
+        self.task: Any = None  # trio: the strand's task, for the gate (see _backends.trio)
         self.gate_abort: Any = None  # trio: its abort function at the gate
 
 
@@ -86,7 +86,8 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
     sched: Scheduler = run._sched
     gate = sched._gate
-    shared_gate = gate.bind() == "asyncio"
+    fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
+    join, rejoin = fast if fast is not None else (None, None)
     slow = sched._slow_threshold
     watch = sched._watch  # the stall watchdog reads what the loop executes from this record
     clock = perf_counter
@@ -123,28 +124,24 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 sched._run_quiet(run)
         send = None
         error = None
-        if yielded is TICK and shared_gate:
-            # ``await ctx.tick()`` on asyncio: TickGate.wait's asyncio branch, inlined (the
-            # hottest path there is: one shared future per tick, awaited by every parked strand).
-            gen = gate._gen
-            strand.park_gen = gen
-            gate._parked.append(strand)
-            future: Any = gate._future
+        if yielded is TICK and join is not None:
+            # ``await ctx.tick()`` with the backend's fast park (`TickGate.fast_park`): yield
+            # what it gives to the event loop, no generator of our own (the hottest path there
+            # is: on asyncio, one shared future per tick, awaited by every parked strand).
+            token = join(strand)
+            gen = strand.park_gen
             while strand.park_gen == gen:
-                future._asyncio_future_blocking = True  # what ``yield from future`` would set
                 try:
-                    yield future
+                    yield token
                 except BaseException as exc:
-                    if gate.collateral(future, exc):
-                        future = gate.own_future()
-                        continue
-                    gate.left(strand, gen)
-                    error = exc
-                    break
+                    token = rejoin(strand, gen, token, exc)  # type: ignore[misc]
+                    if token is None:  # the strand's own exception: it has left the gate
+                        error = exc
+                        break
         else:
             try:
                 if yielded is TICK:  # ``await ctx.tick()``: park at the gate, in this task
-                    yield from gate.wait(strand)
+                    yield from gate.park(strand)
                 else:
                     send = yield yielded
             except BaseException as exc:  # a result like any other: held, forwarded
@@ -234,22 +231,7 @@ def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
     with anyio.CancelScope(shield=True) as hold:  # swallows its own cancellation: the hold's
         strand.resume_event = _Hold(hold)
         try:
-            if gate.bind() == "asyncio":
-                # A future of its own, not the shared one: cancelling another parked task
-                # cancels the shared future, and a task whose held result is a cancellation
-                # still reads as being cancelled, so TickGate.wait would take that wake-up for
-                # its own. Only the hold cancels this task here.
-                gen = gate._gen
-                strand.park_gen = gen
-                gate._parked.append(strand)
-                try:
-                    while strand.park_gen == gen:
-                        yield from gate.own_future()
-                except BaseException:
-                    gate.left(strand, gen)
-                    raise
-            else:
-                yield from gate.wait(strand)
+            yield from gate.park_alone(strand)
             released = True
         finally:
             strand.resume_event = None

@@ -43,6 +43,7 @@ import anyio.abc
 import anyio.lowlevel
 
 from ._arbiter import Arbiter, Verdict
+from ._backends import Backend, current_backend
 from ._bindings import Binding, wiring
 from ._clock import Clock, MonotonicClock, TickGrid
 from ._command import Command, check_command
@@ -73,9 +74,8 @@ from ._events import (
     TickOverrun,
     reentry_error,
 )
-from ._park import TickGate, Timers, current_backend
+from ._park import TickGate, Timers
 from ._run import Run
-from ._sigint import guard_trio_sigint
 from ._snapshot import SchedulerStatistics, Snapshot, TickStatistics, take_snapshot
 from ._validate import check_seconds, user_location
 from ._watchdog import UNWATCHED, Watchdog, check_stall_options
@@ -187,6 +187,7 @@ class Scheduler:
         self._last_time = 0.0
         self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
         self._unguard_sigint: Callable[[], None] | None = None
+        self._backend: Backend | None = None  # chosen on entry (see _backends)
         # The stall watchdog (None when off): its slice record is written where slices begin and
         # end (the driver, _go, _step_programs, hooks, the tick's own user code).
         stall, fail = check_stall_options(stall_threshold, stall_action, period, "Scheduler")
@@ -205,10 +206,11 @@ class Scheduler:
         self._cancelled_exc = anyio.get_cancelled_exc_class()
         self._tg = anyio.create_task_group()
         await self._tg.__aenter__()
-        if current_backend() == "trio":
-            # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
-            # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).
-            self._unguard_sigint = guard_trio_sigint()
+        # The backend is chosen once, here: the gate, the timers and the spawns are its own.
+        self._backend = backend = current_backend()
+        self._gate = backend.tick_gate()
+        self._timers = backend.timers()
+        self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)
         self._token = scheduler_var.set(self)
@@ -589,6 +591,8 @@ class Scheduler:
                     # One count at a time: each release has already marked its strands counted.
                     self._busy += self._gate.release()
                     self._busy += self._timers.release_due(now, due)
+                    for run in due:
+                        run._wake_at = None  # its timer has fired
                     self._busy += self._timers.poll_predicates()
                 finally:
                     record.leave(held)
@@ -1046,7 +1050,10 @@ class Scheduler:
             run._task_spawned = True
             self._busy += 1
             assert self._tg is not None
-            self._tg.start_soon(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
+            assert self._backend is not None
+            self._backend.spawn(
+                self._tg, self._body_task, run, strand, name=f"ivy_async: {run.command.name}"
+            )
             return
         program = activation.program
         assert program is not None

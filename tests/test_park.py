@@ -1,4 +1,5 @@
-"""The gate and the timers (``_park``): waking one parked strand never disturbs the others.
+"""The gate and the timers (``_park``, ``_backends``): waking one parked strand never disturbs
+the others, and each scheduler parks its strands with the backend it chose once.
 
 On asyncio every strand parked at the gate awaits one shared future, and cancelling a task
 cancels the future it awaits; these tests pin that the cancellation still reaches only the run
@@ -7,11 +8,14 @@ it was meant for, on both backends.
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Iterator
 from typing import Any
 
 import anyio
 import pytest
 
+import ivy_async._backends as backends
 from ivy_async import Command, Context, EndCondition, InterruptedBehavior, RunState, Scheduler
 from ivy_async.testing import VirtualClock
 
@@ -162,16 +166,16 @@ async def test_cancel_all_of_many_parked_runs_ends_each_once() -> None:
 async def test_cancelling_many_parked_runs_wakes_each_a_bounded_number_of_times(
     anyio_backend: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from ivy_async._park import TickGate
+    from ivy_async._backends.asyncio import AsyncioGate
 
     calls = [0]
-    collateral = TickGate.collateral
+    collateral = AsyncioGate.collateral
 
-    def counting(self: TickGate, future: Any, exc: BaseException) -> bool:
+    def counting(self: AsyncioGate, future: Any, exc: BaseException) -> bool:
         calls[0] += 1
         return collateral(self, future, exc)
 
-    monkeypatch.setattr(TickGate, "collateral", counting)
+    monkeypatch.setattr(AsyncioGate, "collateral", counting)
 
     async def body(ctx: Context) -> None:
         while True:
@@ -191,11 +195,10 @@ async def test_cancelling_many_parked_runs_wakes_each_a_bounded_number_of_times(
 
 
 @pytest.fixture
-def portable(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Make the gate and the timers take their portable (anyio.Event) path."""
-    import ivy_async._park as park
-
-    monkeypatch.setattr(park, "current_backend", lambda: "some other library")
+def portable() -> Iterator[None]:
+    """Make the schedulers entered in the test take the portable (anyio.Event) backend."""
+    with backends.forced(backends.portable_backend()):
+        yield
 
 
 @pytest.mark.usefixtures("portable")
@@ -204,7 +207,7 @@ async def test_the_portable_gate_releases_withdraws_and_counts(clock: VirtualClo
     async with Scheduler(period=None, clock=clock) as sched:
         runs = [sched.schedule(ticking(log, f"r{i}")) for i in range(3)]
         await sched.settle()
-        assert sched._gate._kind == "portable"
+        assert backends.backend_of(sched) is backends.portable_backend()
         assert len(sched._gate) == 3
         runs[1].cancel()
         await sched.settle()
@@ -242,3 +245,25 @@ def test_the_tick_request_names_itself() -> None:
     from ivy_async._park import TICK
 
     assert repr(TICK) == "<ivy_async tick request>"
+
+
+async def test_a_scheduler_chooses_its_backend_once_on_entry(anyio_backend_name: str) -> None:
+    sched = Scheduler(period=None, clock=VirtualClock())
+    assert backends.backend_of(sched) is None
+    async with sched:
+        chosen = backends.backend_of(sched)
+        assert chosen is backends.current_backend()  # one object per library
+        assert chosen is not None
+        fast = anyio_backend_name != "asyncio" or sys.version_info >= (3, 11)
+        assert chosen.name == (anyio_backend_name if fast else "portable")  # the matching one
+        with backends.forced(backends.portable_backend()):
+            assert backends.current_backend() is backends.portable_backend()
+            run = sched.schedule(ticking(Log(), "r"))  # parks after entry, at its own gate
+            await sched.settle()
+            await sched.tick()
+        assert backends.backend_of(sched) is chosen  # kept: not asked again
+        assert run.state is RunState.RUNNING
+        run.cancel()
+        await sched.settle()
+    async with Scheduler(period=None, clock=VirtualClock()) as other:
+        assert backends.backend_of(other) is chosen

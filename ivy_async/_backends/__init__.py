@@ -1,0 +1,140 @@
+"""Backends: what differs between event loops, chosen once per scheduler.
+
+A scheduler asks `current_backend` once, when it is entered, and keeps the answer: every wait
+and wake-up of its strands goes through that backend's objects from then on, and nothing else
+in ivy_async tests which event loop it runs on. The choice is made the way anyio makes its own
+(``sniffio`` names the running library, and each library's backend is a module-level singleton,
+imported the first time it is asked for):
+
+- ``asyncio`` (`ivy_async._backends.asyncio`): one shared future per tick for every parked
+  strand, the cheapest wake-up asyncio has. It needs ``Task.cancelling()``, so on Python 3.10
+  asyncio gets the portable backend.
+- ``trio`` (`ivy_async._backends.trio`): ``wait_task_rescheduled``/``reschedule``, and the
+  SIGINT guard (`ivy_async._sigint`).
+- any other library (`ivy_async._backends.portable`): anyio primitives only, the reference
+  behaviour the fast paths must match.
+
+Each backend provides the tick gate (`ivy_async._park.TickGate`), the timers' wake-ups
+(`ivy_async._park.Timers`), the spawn of a body's task, and the SIGINT guard. The scheduler's
+backend, once it is entered, is `backend_of(scheduler)`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import anyio.abc
+
+    from ivy_async._park import TickGate, Timers
+    from ivy_async._scheduler import Scheduler
+
+__all__ = [
+    "Backend",
+    "backend_of",
+    "current_backend",
+    "forced",
+    "portable_backend",
+    "running_library",
+]
+
+
+class Backend(ABC):
+    """What a scheduler needs of its event loop, made once per library (a singleton)."""
+
+    name: str
+    """The backend's name: ``"asyncio"``, ``"trio"`` or ``"portable"``."""
+
+    @abstractmethod
+    def tick_gate(self) -> TickGate:
+        """A new tick gate for a scheduler (made inside the running event loop)."""
+
+    @abstractmethod
+    def timers(self) -> Timers:
+        """New timers for a scheduler (made inside the running event loop)."""
+
+    def spawn(
+        self, task_group: anyio.abc.TaskGroup, fn: Callable[..., Any], *args: Any, name: str
+    ) -> None:
+        """Start ``fn(*args)`` as a task of ``task_group`` (a body's task)."""
+        task_group.start_soon(fn, *args, name=name)
+
+    def guard_sigint(self) -> Callable[[], None] | None:
+        """Protect the scheduler's bookkeeping from a Ctrl+C raised in it; return the undo
+        (``None`` when there is nothing to undo: the event loop protects it already)."""
+        return None
+
+    def __repr__(self) -> str:
+        return f"<ivy_async {self.name} backend>"
+
+
+def running_library() -> str | None:
+    """The name of the running async library (``sniffio``), or ``None`` outside one."""
+    try:
+        import sniffio
+    except ModuleNotFoundError:  # pragma: no cover - trio needs sniffio, so this is asyncio
+        import asyncio
+
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            return None
+        return "asyncio"
+    try:
+        return sniffio.current_async_library()
+    except sniffio.AsyncLibraryNotFoundError:
+        return None
+
+
+_loaded: dict[str, Backend] = {}
+_forced: list[Backend] = []
+
+
+def _module_for(library: str) -> str:
+    if library == "asyncio" and sys.version_info >= (3, 11):
+        return "asyncio"
+    if library == "trio":
+        return "trio"
+    return "portable"  # other libraries, and asyncio without Task.cancelling() (Python 3.10)
+
+
+def current_backend() -> Backend:
+    """The backend for the running event loop (the same object every time for a library)."""
+    if _forced:
+        return _forced[-1]
+    library = running_library() or ""
+    try:
+        return _loaded[library]
+    except KeyError:
+        pass
+    backend: Backend = import_module(f"{__name__}.{_module_for(library)}").backend
+    _loaded[library] = backend
+    return backend
+
+
+def portable_backend() -> Backend:
+    """The portable backend (anyio primitives only), whatever the running library."""
+    from .portable import backend
+
+    return backend
+
+
+@contextlib.contextmanager
+def forced(backend: Backend) -> Iterator[Backend]:
+    """For tests: every scheduler entered inside this block takes ``backend``, whatever
+    library runs it (the portable backend runs on all of them)."""
+    _forced.append(backend)
+    try:
+        yield backend
+    finally:
+        _forced.remove(backend)
+
+
+def backend_of(scheduler: Scheduler) -> Backend | None:
+    """The backend ``scheduler`` chose when it was entered (``None`` before)."""
+    return scheduler._backend

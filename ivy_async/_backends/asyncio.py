@@ -1,0 +1,184 @@
+"""The asyncio backend: one shared future per tick for every strand parked at the gate.
+
+Every strand parked at the gate awaits one shared plain future per tick generation, the cheapest
+wake-up asyncio has (one callback per waiter, no future per waiter, the Task's fast path for
+exact futures). The driver yields that future itself (`AsyncioGate.fast_park`): the busy
+coroutine benchmark parks every strand once per tick, so a generator per park would show.
+
+Cancelling a task cancels the future it awaits, here the one every parked strand awaits, so each
+parked task then receives a ``CancelledError``; the one whose task really is being cancelled
+(``Task.cancelling()``) lets it through, every other one swallows it and parks again, on a future
+of its own until the release (it was not released, and no body code runs), so cancelling many
+parked runs at once costs one wake-up each. (Python 3.10 has no ``Task.cancelling()``: there
+asyncio gets the portable backend.) A sleeper awaits a plain future of its own.
+
+Invariants
+----------
+- The shared future and every strand's own future complete only in `AsyncioGate.release` (or
+  are cancelled): a strand that wakes normally was released.
+- ``_future`` is never a done future while strands park: `AsyncioGate.collateral` replaces a
+  cancelled one, `AsyncioGate.release` a resolved one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import types
+from collections.abc import Generator
+from typing import TYPE_CHECKING, Any
+
+from ivy_async._backends import Backend
+from ivy_async._park import FastPark, Sleep, TickGate, Timers
+
+if TYPE_CHECKING:
+    from ivy_async._driver import Strand
+
+__all__ = ["AsyncioBackend", "AsyncioGate", "AsyncioTimers", "backend"]
+
+
+def _task_cancelling() -> bool:
+    """True when someone asked to cancel the current asyncio task (and it is not undone).
+
+    A parked task that receives the shared future's cancellation without this being true was
+    not the one being cancelled: the cancellation was collateral.
+    """
+    task = asyncio.current_task()
+    return task is None or task.cancelling() > 0  # type: ignore[attr-defined,unused-ignore]
+
+
+class AsyncioGate(TickGate):
+    """The tick gate on asyncio: one shared future per generation (see the module docstring)."""
+
+    __slots__ = ("_future", "_own")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._future: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._own: list[asyncio.Future[None]] = []  # strands off the shared future
+
+    @types.coroutine
+    def park(self, strand: Strand) -> Generator[Any, Any, None]:
+        gen = self._enter(strand)
+        try:
+            future = self._future
+            while strand.park_gen == gen:
+                try:
+                    yield from future
+                except BaseException as exc:
+                    if not self.collateral(future, exc):
+                        raise
+                    future = self.own_future()
+        except BaseException:
+            self.left(strand, gen)
+            raise
+
+    def fast_park(self) -> FastPark:
+        return self.join, self.rejoin
+
+    def join(self, strand: Strand) -> asyncio.Future[None]:
+        """Park ``strand`` in this generation; return the future its driver yields (as
+        ``yield from future`` would: marked blocking)."""
+        gen = self._gen  # _enter, inlined: this is the hottest path there is
+        strand.park_gen = gen
+        self._parked.append(strand)
+        future = self._future
+        future._asyncio_future_blocking = True
+        return future
+
+    def rejoin(
+        self, strand: Strand, gen: int, future: asyncio.Future[None], exc: BaseException
+    ) -> asyncio.Future[None] | None:
+        """``exc`` was thrown at ``strand``, parked in ``gen`` on ``future``: the future to
+        yield next if it was collateral, else ``None`` (``strand`` has left the gate)."""
+        if self.collateral(future, exc):
+            own = self.own_future()
+            own._asyncio_future_blocking = True
+            return own
+        self.left(strand, gen)
+        return None
+
+    def park_alone(self, strand: Strand) -> Generator[Any, Any, None]:
+        # A future of its own, not the shared one: cancelling another parked task cancels the
+        # shared future, and a task whose held result is a cancellation still reads as being
+        # cancelled, so `park` would take that wake-up for its own.
+        return self._park_own(strand)
+
+    @types.coroutine
+    def _park_own(self, strand: Strand) -> Generator[Any, Any, None]:
+        gen = self._enter(strand)
+        try:
+            while strand.park_gen == gen:
+                yield from self.own_future()
+        except BaseException:
+            self.left(strand, gen)
+            raise
+
+    def collateral(self, future: asyncio.Future[None], exc: BaseException) -> bool:
+        """Is ``exc``, thrown at a strand awaiting ``future``, aimed at another task?
+
+        Cancelling a task cancels the future it awaits: here the one every parked strand awaits,
+        so every parked task receives a ``CancelledError``. Only the task that is really being
+        cancelled (``Task.cancelling()``) takes it; the others swallow it and park again, on a
+        future of their own (`own_future`). No body code runs for them, and it happens only
+        when a parked strand is cancelled.
+        """
+        if not (isinstance(exc, asyncio.CancelledError) and future.cancelled()):
+            return False
+        if _task_cancelling():
+            return False
+        if self._future is future:
+            self._future = future.get_loop().create_future()
+        return True
+
+    def own_future(self) -> asyncio.Future[None]:
+        """A future of its own for a strand woken collaterally, till the release.
+
+        Parking such a strand on the shared future again would let the next cancellation wake
+        every parked strand again: anyio does not cancel a task whose awaited future is already
+        done (it expects the task to wake and see it), so cancelling many parked runs at once
+        would take one round of collateral wake-ups per run. On a future of its own, a strand
+        that was in fact about to be cancelled is cancelled alone.
+        """
+        future = self._future.get_loop().create_future()
+        self._own.append(future)
+        return future
+
+    def _wake(self) -> None:
+        future = self._future
+        self._future = future.get_loop().create_future()
+        if not future.cancelled():  # else its waiters are awake already (collateral)
+            future.set_result(None)
+        if self._own:
+            own, self._own = self._own, []
+            for future in own:
+                if not future.done():
+                    future.set_result(None)
+
+
+class AsyncioTimers(Timers):
+    """Timers on asyncio: a sleeper awaits a plain future of its own."""
+
+    __slots__ = ()
+
+    def _sleep_wait(self, entry: Sleep) -> Generator[Any, Any, None]:
+        entry.waker = future = asyncio.get_running_loop().create_future()
+        yield from future
+
+    def _wake(self, waker: Any) -> None:
+        if not waker.done():  # else cancelled: it wakes for that, and is counted
+            waker.set_result(None)
+
+
+class AsyncioBackend(Backend):
+    """asyncio (Python 3.11 and later)."""
+
+    name = "asyncio"
+
+    def tick_gate(self) -> AsyncioGate:
+        return AsyncioGate()
+
+    def timers(self) -> AsyncioTimers:
+        return AsyncioTimers()
+
+
+backend = AsyncioBackend()

@@ -1,0 +1,121 @@
+"""The trio backend: ``wait_task_rescheduled`` per strand, released with ``reschedule``.
+
+The gate's abort function withdraws a strand the moment it is cancelled, so a cancelled strand
+is never released; a sleeper's withdraws its heap entry the same way. trio raises Ctrl+C at once
+in unprotected code, ivy_async's bookkeeping included: the backend guards it (`guard_sigint`).
+
+Invariants
+----------
+- A strand's task and abort function are made once per strand (``Strand.task``,
+  ``Strand.gate_abort``), on its first park.
+- `TrioGate.release` marks each strand released and counted before it reschedules it.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable, Generator
+from typing import TYPE_CHECKING, Any
+
+import trio
+import trio.lowlevel
+
+from ivy_async._backends import Backend
+from ivy_async._park import RELEASED, WITHDRAWN, Sleep, TickGate, Timers
+from ivy_async._sigint import guard_trio_sigint
+
+if TYPE_CHECKING:
+    from ivy_async._driver import Strand
+
+__all__ = ["TrioBackend", "TrioGate", "TrioTimers", "backend"]
+
+_wait = trio.lowlevel.wait_task_rescheduled
+_SUCCEEDED = trio.lowlevel.Abort.SUCCEEDED
+
+
+class TrioGate(TickGate):
+    """The tick gate on trio: each strand's task parked with ``wait_task_rescheduled``."""
+
+    __slots__ = ("_reschedule",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._reschedule: Callable[[Any], None] = trio.lowlevel.reschedule
+
+    @types.coroutine
+    def park(self, strand: Strand) -> Generator[Any, Any, None]:
+        gen = self._enter(strand)
+        try:
+            if strand.gate_abort is None:  # once per strand: its task and abort function
+                strand.task = trio.lowlevel.current_task()
+                strand.gate_abort = _gate_abort(strand)
+            yield from _wait(strand.gate_abort).__await__()
+        except BaseException:
+            self.left(strand, gen)
+            raise
+
+    def release(self) -> int:
+        parked, gen = self._parked, self._gen
+        if not parked:
+            return 0
+        self._gen = gen + 1
+        self._parked = []
+        count = 0
+        reschedule = self._reschedule
+        # A withdrawn strand may be listed twice (it parked again in the same generation);
+        # marking it released on its first entry skips the second.
+        for strand in parked:
+            if strand.park_gen == gen:
+                strand.park_gen = RELEASED
+                strand.counted = True
+                count += 1
+                reschedule(strand.task)
+        return count
+
+
+def _gate_abort(strand: Strand) -> Callable[[Any], Any]:
+    """The abort function: withdraw ``strand`` from the gate the moment it is cancelled."""
+
+    def abort(_raise_cancel: Any) -> Any:
+        strand.park_gen = WITHDRAWN
+        return _SUCCEEDED
+
+    return abort
+
+
+class TrioTimers(Timers):
+    """Timers on trio: a sleeper's task waits to be rescheduled; cancelling it withdraws it."""
+
+    __slots__ = ()
+
+    def _sleep_wait(self, entry: Sleep) -> Generator[Any, Any, None]:
+        entry.waker = trio.lowlevel.current_task()
+
+        def abort(_raise_cancel: Any) -> Any:
+            self.cancel(entry)  # withdrawn at once: release_due never wakes it
+            return _SUCCEEDED
+
+        yield from _wait(abort).__await__()
+
+    def _wake(self, waker: Any) -> None:
+        trio.lowlevel.reschedule(waker)
+
+
+class TrioBackend(Backend):
+    """trio."""
+
+    name = "trio"
+
+    def tick_gate(self) -> TrioGate:
+        return TrioGate()
+
+    def timers(self) -> TrioTimers:
+        return TrioTimers()
+
+    def guard_sigint(self) -> Callable[[], None] | None:
+        # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
+        # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).
+        return guard_trio_sigint()
+
+
+backend = TrioBackend()

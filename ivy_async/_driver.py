@@ -37,7 +37,7 @@ import anyio.lowlevel
 
 from ._current import Inside, inside
 from ._enums import RunState
-from ._park import TICK
+from ._park import RELEASED, TICK
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -72,7 +72,7 @@ class Strand:
         # the tick must not wait for a hook whose next result the driver holds.
         self.hook_owed = False
         self.hook_counted = False
-        self.park_gen = -1
+        self.park_gen = RELEASED  # the gate's generation it is parked in (see _park)
         # Set while the strand holds a result: the resumption or the run's end sets it.
         self.resume_event: anyio.Event | _Hold | None = None
         self.task: Any = None  # trio: the strand's task, for the gate (see _backends.trio)
@@ -130,11 +130,12 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # is: on asyncio, one shared future per tick, awaited by every parked strand).
             token = join(strand)
             gen = strand.park_gen
-            while strand.park_gen == gen:
+            while strand.park_gen == gen:  # until released or withdrawn
                 try:
                     yield token
                 except BaseException as exc:
-                    token = rejoin(strand, gen, token, exc)  # type: ignore[misc]
+                    assert rejoin is not None
+                    token = rejoin(strand, gen, token, exc)
                     if token is None:  # the strand's own exception: it has left the gate
                         error = exc
                         break

@@ -47,7 +47,11 @@ def _task_cancelling() -> bool:
 
 
 class AsyncioGate(TickGate):
-    """The tick gate on asyncio: one shared future per generation (see the module docstring)."""
+    """The tick gate on asyncio: one shared future per generation (see the module docstring).
+
+    `park` and the driver's fast park (`join`, then `rejoin` for each exception) are the same
+    wait: keep them alike.
+    """
 
     __slots__ = ("_future", "_own")
 
@@ -100,7 +104,8 @@ class AsyncioGate(TickGate):
     def park_alone(self, strand: Strand) -> Generator[Any, Any, None]:
         # A future of its own, not the shared one: cancelling another parked task cancels the
         # shared future, and a task whose held result is a cancellation still reads as being
-        # cancelled, so `park` would take that wake-up for its own.
+        # cancelled, so `park` would take that wake-up for its own. Only the driver's hold
+        # cancels this task here.
         return self._park_own(strand)
 
     @types.coroutine

@@ -129,15 +129,17 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # what it gives to the event loop, no generator of our own (the hottest path there
             # is: on asyncio, one shared future per tick, awaited by every parked strand).
             token = join(strand)
-            gen = strand.park_gen
-            while strand.park_gen == gen:  # until released or withdrawn
+            while True:
                 try:
                     yield token
+                    break  # woken normally: released (only a release completes its futures)
                 except BaseException as exc:
                     assert rejoin is not None
-                    token = rejoin(strand, gen, token, exc)
+                    token = rejoin(strand, token, exc)
                     if token is None:  # the strand's own exception: it has left the gate
                         error = exc
+                        break
+                    if strand.park_gen < 0:  # aimed at another task, and released meanwhile
                         break
         else:
             try:

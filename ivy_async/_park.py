@@ -58,12 +58,13 @@ WITHDRAWN = -2  # ... of one that left the gate unreleased (it was cancelled)
 
 # A backend's gate may let the driver park a strand without a generator of its own (see
 # `TickGate.fast_park`): ``join(strand)`` parks it and returns what the driver yields to the
-# event loop; ``rejoin(strand, gen, token, exc)``, when ``exc`` was thrown at the strand in
-# generation ``gen`` instead, returns what to yield next (the exception was aimed elsewhere), or
-# ``None``: the exception is the strand's own, and it has left the gate.
+# event loop; the strand is released when that wakes it normally. When ``exc`` is thrown at the
+# strand instead, ``rejoin(strand, token, exc)`` returns what to yield next (the exception was
+# aimed elsewhere: the strand waits on, unless it was released meanwhile, ``park_gen < 0``), or
+# ``None``: the exception is the strand's own, and the strand has left the gate.
 FastPark = tuple[
     Callable[["Strand"], Any],
-    Callable[["Strand", int, Any, BaseException], Any],
+    Callable[["Strand", Any, BaseException], Any],
 ]
 
 

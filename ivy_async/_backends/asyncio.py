@@ -28,7 +28,7 @@ from collections.abc import Generator
 from typing import TYPE_CHECKING, Any
 
 from ivy_async._backends import Backend
-from ivy_async._park import FastPark, Sleep, TickGate, Timers
+from ivy_async._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
     from ivy_async._driver import Strand
@@ -90,15 +90,16 @@ class AsyncioGate(TickGate):
         return future
 
     def rejoin(
-        self, strand: Strand, gen: int, future: asyncio.Future[None], exc: BaseException
+        self, strand: Strand, future: asyncio.Future[None], exc: BaseException
     ) -> asyncio.Future[None] | None:
-        """``exc`` was thrown at ``strand``, parked in ``gen`` on ``future``: the future to
-        yield next if it was collateral, else ``None`` (``strand`` has left the gate)."""
+        """``exc`` was thrown at ``strand``, parked on ``future``: the future to yield next if
+        it was collateral, else ``None`` (``strand`` has left the gate)."""
         if self.collateral(future, exc):
             own = self.own_future()
             own._asyncio_future_blocking = True
             return own
-        self.left(strand, gen)
+        if strand.park_gen >= 0:  # still parked (in the current generation): withdraw it
+            strand.park_gen = WITHDRAWN
         return None
 
     def park_alone(self, strand: Strand) -> Generator[Any, Any, None]:

@@ -53,12 +53,13 @@ class AsyncioGate(TickGate):
     wait: keep them alike.
     """
 
-    __slots__ = ("_future", "_own")
+    __slots__ = ("_fast", "_future", "_own")
 
     def __init__(self) -> None:
         super().__init__()
         self._future: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         self._own: list[asyncio.Future[None]] = []  # strands off the shared future
+        self._fast: FastPark = (self.join, self.rejoin)  # one pair for every driver: less memory
 
     @types.coroutine
     def park(self, strand: Strand) -> Generator[Any, Any, None]:
@@ -77,7 +78,7 @@ class AsyncioGate(TickGate):
             raise
 
     def fast_park(self) -> FastPark:
-        return self.join, self.rejoin
+        return self._fast
 
     def join(self, strand: Strand) -> asyncio.Future[None]:
         """Park ``strand`` in this generation; return the future its driver yields (as

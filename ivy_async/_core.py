@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     import anyio
     import anyio.abc
 
+    from ._backends import Backend
     from ._command import Command
     from ._events import EventBus
     from ._fatal import Fatal
@@ -41,6 +42,7 @@ class Core:
 
     __slots__ = (
         "arbiter",
+        "backend",
         "cancelled_exc",
         "closing",
         "events",
@@ -81,6 +83,8 @@ class Core:
         self.arbiter = Arbiter()
         self.live: dict[Command, Run] = {}
         """Each command's live run: scheduling it again returns that run."""
+        self.backend: Backend | None = None
+        """The event loop's backend, chosen on entry (its gate and timers replace these)."""
         self.gate = TickGate()
         self.timers = Timers()
         self.ledger = Ledger()

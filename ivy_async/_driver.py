@@ -37,7 +37,7 @@ import anyio.lowlevel
 
 from ._current import Inside, inside
 from ._enums import RunState
-from ._park import TICK
+from ._park import RELEASED, TICK
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -72,10 +72,10 @@ class Strand:
         # the tick must not wait for a hook whose next result the driver holds.
         self.hook_owed = False
         self.hook_counted = False
-        self.park_gen = -1
+        self.park_gen = RELEASED  # the gate's generation it is parked in (see _park)
         # Set while the strand holds a result: the resumption or the run's end sets it.
         self.resume_event: anyio.Event | _Hold | None = None
-        self.task: Any = None  # trio: the strand's task, for the gate (see _park)
+        self.task: Any = None  # trio: the strand's task, for the gate (see _backends.trio)
         self.gate_abort: Any = None  # trio: its abort function at the gate
 
     def cancel_task(self) -> None:
@@ -90,7 +90,8 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
     sched: Scheduler = run._sched
     gate = sched._gate
-    shared_gate = gate.bind() == "asyncio"
+    fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
+    join, rejoin = fast if fast is not None else (None, None)
     slow = sched._slow_threshold
     watch = sched._watch  # the stall watchdog reads what the loop executes from this record
     ledger = sched._ledger
@@ -124,28 +125,27 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 sched._run_quiet(run)
         send = None
         error = None
-        if yielded is TICK and shared_gate:
-            # ``await ctx.tick()`` on asyncio: TickGate.wait's asyncio branch, inlined (the
-            # hottest path there is: one shared future per tick, awaited by every parked strand).
-            gen = gate._gen
-            strand.park_gen = gen
-            gate._parked.append(strand)
-            future: Any = gate._future
-            while strand.park_gen == gen:
-                future._asyncio_future_blocking = True  # what ``yield from future`` would set
+        if yielded is TICK and join is not None:
+            # ``await ctx.tick()`` with the backend's fast park (`TickGate.fast_park`): yield
+            # what it gives to the event loop, no generator of our own (the hottest path there
+            # is: on asyncio, one shared future per tick, awaited by every parked strand).
+            token = join(strand)
+            while True:
                 try:
-                    yield future
+                    yield token
+                    break  # woken normally: released (only a release completes its futures)
                 except BaseException as exc:
-                    if gate.collateral(future, exc):
-                        future = gate.own_future()
-                        continue
-                    gate.left(strand, gen)
-                    error = exc
-                    break
+                    assert rejoin is not None
+                    token = rejoin(strand, token, exc)
+                    if token is None:  # the strand's own exception: it has left the gate
+                        error = exc
+                        break
+                    if strand.park_gen < 0:  # aimed at another task, and released meanwhile
+                        break
         else:
             try:
                 if yielded is TICK:  # ``await ctx.tick()``: park at the gate, in this task
-                    yield from gate.wait(strand)
+                    yield from gate.park(strand)
                 else:
                     send = yield yielded
             except BaseException as exc:  # a result like any other: held, forwarded
@@ -230,22 +230,7 @@ def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
     with anyio.CancelScope(shield=True) as hold:  # swallows its own cancellation: the hold's
         strand.resume_event = _Hold(hold)
         try:
-            if gate.bind() == "asyncio":
-                # A future of its own, not the shared one: cancelling another parked task
-                # cancels the shared future, and a task whose held result is a cancellation
-                # still reads as being cancelled, so TickGate.wait would take that wake-up for
-                # its own. Only the hold cancels this task here.
-                gen = gate._gen
-                strand.park_gen = gen
-                gate._parked.append(strand)
-                try:
-                    while strand.park_gen == gen:
-                        yield from gate.own_future()
-                except BaseException:
-                    gate.left(strand, gen)
-                    raise
-            else:
-                yield from gate.wait(strand)
+            yield from gate.park_alone(strand)
             released = True
         finally:
             strand.resume_event = None

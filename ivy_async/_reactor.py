@@ -348,7 +348,11 @@ class Lifecycle:
             core.ledger.owe_slice(strand)  # the start segment
             run._strands.append(strand)
             run._task_spawned = True
-            self._tg.start_soon(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
+            backend = core.backend
+            assert backend is not None
+            backend.spawn(
+                self._tg, self._body_task, run, strand, name=f"ivy_async: {run.command.name}"
+            )
             return
         self._start_program(run)
 

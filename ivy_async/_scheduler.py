@@ -25,6 +25,7 @@ from typing import Any, Literal
 import anyio
 import anyio.lowlevel
 
+from ._backends import current_backend
 from ._bindings import Binding, wiring
 from ._clock import Clock, MonotonicClock
 from ._command import Command, check_command
@@ -34,10 +35,8 @@ from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningE
 from ._events import EventBus, Scheduled, reentry_error
 from ._fatal import Fatal
 from ._hooks import Hooks
-from ._park import current_backend
 from ._reactor import Lifecycle
 from ._run import Run
-from ._sigint import guard_trio_sigint
 from ._snapshot import SchedulerStatistics, Snapshot, take_snapshot
 from ._ticking import Ticker
 from ._validate import check_seconds, user_location
@@ -173,10 +172,11 @@ class Scheduler:
         core.cancelled_exc = anyio.get_cancelled_exc_class()
         core.tg = tg = anyio.create_task_group()
         await tg.__aenter__()
-        if current_backend() == "trio":
-            # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
-            # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).
-            self._unguard_sigint = guard_trio_sigint()
+        # The backend is chosen once, here: the gate, the timers and the spawns are its own.
+        core.backend = backend = current_backend()
+        core.gate = self._gate = backend.tick_gate()
+        core.timers = self._timers = backend.timers()
+        self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)
         self._token = scheduler_var.set(self)

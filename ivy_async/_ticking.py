@@ -108,6 +108,8 @@ class Ticker:
                     # One count at a time: each release has already marked its strands counted.
                     ledger.owe(core.gate.release())
                     ledger.owe(core.timers.release_due(now, due))
+                    for run in due:
+                        run._wake_at = None  # its timer has fired
                     ledger.owe(core.timers.poll_predicates())
                 finally:
                     core.record.leave(held)

@@ -51,19 +51,7 @@ LONG_DEFINITIONS: frozenset[Key] = frozenset(
 )
 
 # (file, qualified name of the function or class holding the comparison, or "<module>").
-BACKEND_COMPARISONS: frozenset[Key] = frozenset(
-    {
-        # The driver and the tick gate and timers are moving into ivy_async/_backends/.
-        ("_driver.py", "_next_tick"),
-        ("_driver.py", "drive"),
-        ("_park.py", "TickGate.bind"),
-        ("_park.py", "TickGate.release"),
-        ("_park.py", "TickGate.wait"),
-        ("_park.py", "Timers.release_due"),
-        ("_park.py", "Timers.sleep"),
-        ("_scheduler.py", "Scheduler.__aenter__"),  # the scheduler asks which loop it runs on
-    }
-)
+BACKEND_COMPARISONS: frozenset[Key] = frozenset()  # every backend test is in _backends/
 
 # (file, private attribute written from outside its class). The run record's fields are
 # written by the scheduler, the driver and the parking lot while the run record gets methods
@@ -71,11 +59,10 @@ BACKEND_COMPARISONS: frozenset[Key] = frozenset(
 PRIVATE_WRITES: frozenset[Key] = frozenset(
     {
         ("_arbiter.py", "_seq"),
-        ("_driver.py", "_asyncio_future_blocking"),  # asyncio's own future protocol
+        ("_backends/asyncio.py", "_asyncio_future_blocking"),  # asyncio's own future protocol
         ("_driver.py", "_executing"),
         ("_driver.py", "_suspend_when_quiet"),
         ("_hooks.py", "_hook_tail"),
-        ("_park.py", "_wake_at"),
         ("_reactor.py", "_activation"),
         ("_reactor.py", "_begun"),
         ("_reactor.py", "_drain_waiters"),

@@ -115,7 +115,7 @@ class Arbiter:
                 older = self._older.get(req)
                 if older:
                     preds.update(older)
-        if run._draining:
+        if run._rec.draining:
             preds[run] = None  # its own suspension hook has not run yet
         return list(preds)
 
@@ -157,7 +157,7 @@ class Arbiter:
     def enqueue(self, run: Run) -> None:
         """``run`` joins the line (queued, or just suspended) behind every waiter already in it."""
         self._arrivals += 1
-        run._seq = self._arrivals
+        run._rec.seq = self._arrivals
         wanted = self._wanted
         for req in run._requires:
             wanted[req] = wanted.get(req, 0) + 1
@@ -261,7 +261,7 @@ class Arbiter:
         if line is None:
             line = self._lines[req] = _Line()
         line.live += 1
-        heapq.heappush(line.heap, (-run._priority, run._seq, run))
+        heapq.heappush(line.heap, (-run._priority, run._rec.seq, run))
 
     def _push_front(
         self, fronts: list[tuple[int, int, Hashable]], req: Hashable, line: _Line
@@ -279,7 +279,7 @@ class Arbiter:
     def _parked_here(self, entry: tuple[int, int, Run], req: Hashable) -> bool:
         """Is ``entry`` of ``req``'s line live (its waiter is still parked there, since then)?"""
         run = entry[2]
-        return run._seq == entry[1] and self._waiting.get(run, _NOWHERE) == req
+        return run._rec.seq == entry[1] and self._waiting.get(run, _NOWHERE) == req
 
     def table_sizes(self) -> dict[str, int]:
         """The size of every table that could grow (for the soak and the stateful suite)."""
@@ -310,4 +310,4 @@ _NOWHERE = object()  # the parked requirement of a run that is not in the line
 
 
 def _line_order(run: Run) -> tuple[int, int]:
-    return (-run._priority, run._seq)
+    return (-run._priority, run._rec.seq)

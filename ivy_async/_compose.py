@@ -113,7 +113,7 @@ def sequence_of(
     async def body(ctx: Context) -> None:
         run = ctx._run
         for child in choose():
-            if run._paused:
+            if run._rec.paused:
                 await ctx.tick()  # no child starts while suspended: the first tick after
             await run_inline(ctx, child)
             if loop:

@@ -222,10 +222,10 @@ class Group:
     def _quiet(self) -> bool:
         """No other strand of the run owes a slice now (or none can run: the run is suspended)."""
         run = self.run_
-        if run._paused:
+        if run._rec.paused:
             return True
         root = self.root
-        return not any(s.counted and s is not root for s in run._strands)
+        return not any(s.counted and s is not root for s in run._rec.strands)
 
     def _evaluate(self) -> None:
         if self.decided:
@@ -288,7 +288,7 @@ class Group:
         if not dirty:
             return
         run = self.run_
-        if not run._paused and any(s.counted and s is not current for s in run._strands):
+        if not run._rec.paused and any(s.counted and s is not current for s in run._rec.strands):
             return
         group = max(dirty, key=lambda g: g.depth)
         dirty.remove(group)
@@ -317,7 +317,7 @@ class Group:
             run = self.run_
             strand = _ChildStrand(run, self, i)
             self.sched._ledger.owe_slice(strand)  # its start segment, like a root's
-            run._strands.append(strand)
+            run._rec.strands.append(strand)
             self.strands[i] = strand
             scope = self.scopes[i] = anyio.CancelScope()
             self.live += 1
@@ -361,8 +361,8 @@ class Group:
                 await drive(strand, self._child(strand))
         finally:
             self.sched._ledger.pay_slice(strand)  # (the driver has paid it on every exit)
-            if strand in run._strands:
-                run._strands.remove(strand)
+            if strand in run._rec.strands:
+                run._rec.strands.remove(strand)
             self.live -= 1
             if self.live == 0:
                 self._signal()
@@ -371,7 +371,7 @@ class Group:
         run = self.run_
         sched = self.sched
         i = strand.index
-        if run._paused and not self.decided:
+        if run._rec.paused and not self.decided:
             try:  # start at the first tick after the resumption (the driver holds it till then)
                 await sched._gate.park(strand)
             except anyio.get_cancelled_exc_class():
@@ -396,7 +396,7 @@ class Group:
         ctx = Context(run, strand, activation)
         body = activation.body
         coro = body(ctx) if body is not None else drive_program(ctx, activation)
-        run._frames.append(activation)
+        run._rec.frames.append(activation)
         self.status[i] = _Status.RUNNING
         condition = EndCondition.INTERRUPTED
         error: BaseException | None = None
@@ -412,8 +412,8 @@ class Group:
             else:
                 condition = EndCondition.NATURALLY
         finally:
-            if activation in run._frames:
-                run._frames.remove(activation)
+            if activation in run._rec.frames:
+                run._rec.frames.remove(activation)
             with anyio.CancelScope(shield=True):
                 await end_frame(sched, run, activation, condition, strand)
             if error is not None and self.decided:

@@ -208,14 +208,14 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
             f"which {run.command.name!r} does not hold; add it with .requiring(...)"
         )
     sched = run._sched
-    if run._paused or not run.state.live:
+    if run._rec.paused or not run.state.live:
         # Suspended or ended earlier in this slice (by a schedule or cancel it made): no child
         # starts now. Like any checkpoint, this one parks (the child starts at the first tick
         # after the resumption) or delivers the end.
         await ctx.tick()
     activation = cmd._activate(run)
     activation.parent, ctx._frame = ctx._frame, activation
-    run._frames.append(activation)
+    run._rec.frames.append(activation)
     condition = EndCondition.INTERRUPTED
     token = _nesting.set(depth + 1)
     try:
@@ -234,7 +234,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
     finally:
         _nesting.reset(token)
         ctx._frame = activation.parent
-        run._frames.remove(activation)
+        run._rec.frames.remove(activation)
         with anyio.CancelScope(shield=True):
             await end_frame(sched, run, activation, condition, ctx._strand)
     return RunState.FINISHED

@@ -87,6 +87,7 @@ class Strand:
 def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any, Any]:
     """Step ``coro`` to completion on behalf of ``strand``; see the module docstring."""
     run = strand.run
+    rec = run._rec  # the scheduler's record of the run
     inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
     sched: Scheduler = run._sched
     gate = sched._gate
@@ -100,7 +101,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     error: BaseException | None = None
     while True:
         strand.executing = True
-        run._executing += 1
+        rec.executing += 1
         started = clock()
         if watch is not None:
             watch.since = started
@@ -114,14 +115,14 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             if watch is not None:
                 watch.who = None
             strand.executing = False
-            run._executing -= 1
+            rec.executing -= 1
             elapsed = clock() - started
             if elapsed > slow:
                 sched._note_slow_slice(run, elapsed)
             if strand.counted:
                 ledger.pay_slice(strand)
-            if run._suspend_when_quiet and not run._executing:
-                run._suspend_when_quiet = False
+            if rec.suspend_when_quiet and not rec.executing:
+                rec.suspend_when_quiet = False
                 sched._run_quiet(run)
         send = None
         error = None
@@ -150,7 +151,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                     send = yield yielded
             except BaseException as exc:  # a result like any other: held, forwarded
                 error = exc
-        while run._paused:
+        while rec.paused:
             # Woken while suspended: hold (send, error) and execute nothing until resumed.
             ledger.pay_slice(strand)
             strand.resume_event = event = anyio.Event()
@@ -175,12 +176,12 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 except BaseException as exc:  # pragma: no cover - a shielded park raises nothing
                     send, error = None, exc
                     break
-                if released or run._paused or not run.state.live:
+                if released or rec.paused or not run.state.live:
                     break
-            if strand.hook_owed and not run._paused:
+            if strand.hook_owed and not rec.paused:
                 ledger.owe_hook(strand)  # the held hook goes on: owed again
         if run.state is not _RUNNING and not run.state.live:
-            tail = run._hook_tail
+            tail = rec.hook_tail
             if tail is not None:
                 # An async end(SUSPENDED) of this run still runs: its finally blocks wait for
                 # it (a run's code never overlaps its own hooks).

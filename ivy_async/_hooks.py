@@ -151,12 +151,12 @@ class Hooks:
     def then(self, run: Run, calls: list[HookCall], then: Callable[[Run], None]) -> None:
         """Call ``calls`` in ``run``'s line of hooks, then ``then(run)`` once they all returned."""
         core = self._core
-        tail = run._hook_tail
+        tail = run._rec.hook_tail
         if tail is not None:
             # An async hook of this run is still running: these wait their turn, so a run's
             # hooks never overlap and run in the order they were decided (and whoever waits
             # for this run to stop waits for all of them).
-            run._hook_tail = done = anyio.Event()
+            run._rec.hook_tail = done = anyio.Event()
             assert core.tg is not None
             core.ledger.start_owed(core.tg, self._await_then, run, [], then, done, tail, calls)
             return
@@ -164,7 +164,7 @@ class Hooks:
         if not pending:
             then(run)
             return
-        run._hook_tail = done = anyio.Event()
+        run._rec.hook_tail = done = anyio.Event()
         assert core.tg is not None
         core.ledger.start_owed(core.tg, self._await_then, run, pending, then, done)
 
@@ -195,8 +195,8 @@ class Hooks:
             then(run)
             self._core.lifecycle.serve_freed()
         finally:
-            if run._hook_tail is done:
-                run._hook_tail = None
+            if run._rec.hook_tail is done:
+                run._rec.hook_tail = None
             done.set()
 
     async def await_all(self, run: Run, pending: Pending, strand: Strand | None = None) -> None:
@@ -222,7 +222,7 @@ class Hooks:
         else:
             strand.hook_owed = True
             try:
-                if not run._paused:
+                if not run._rec.paused:
                     ledger.owe_hook(strand)
                 scope = await self._bounded(run, label, awaitable)
             finally:

@@ -269,7 +269,7 @@ class Timers:
         for entry in pending:
             if not entry.live:
                 continue
-            if entry.strand.run._paused:
+            if entry.strand.run._rec.paused:
                 keep.append(entry)  # a suspended run's predicate is not its business now
                 continue
             try:

@@ -156,54 +156,54 @@ class Lifecycle:
         core = self._core
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
-        run._since = core.sched.time
-        run._epoch += 1
+        run._rec.since = core.sched.time
+        run._rec.epoch += 1
         run.blocked_by = None
-        epoch = run._epoch
+        epoch = run._rec.epoch
         preds = core.arbiter.claim(run)
-        run._pending_preds = len(preds)
+        run._rec.pending_preds = len(preds)
         for pred in preds:
-            pred._drain_waiters.append((run, epoch))
-        if resuming and run._begun and core.events:
+            pred._rec.drain_waiters.append((run, epoch))
+        if resuming and run._rec.begun and core.events:
             core.events.emit(Resumed(core.sched.time, run))
         if not preds:
             self.enqueue(self.go, run, epoch)
 
     def drain(self, run: Run) -> None:
         """``run`` was displaced: it owes the ledger until it has stopped (`stopped`)."""
-        if not run._draining:
-            run._draining = True
+        if not run._rec.draining:
+            run._rec.draining = True
             self._core.ledger.owe()
 
     def _stop_program(self, run: Run) -> None:
         """A step program that stops executing: off the step list and the timers."""
         core = self._core
         core.step_active.pop(run, None)
-        if run._timer is not None:
-            core.timers.cancel(run._timer)
-            run._timer = None
+        if run._rec.timer is not None:
+            core.timers.cancel(run._rec.timer)
+            run._rec.timer = None
 
     def suspend(self, run: Run, by: Run | None) -> None:
         """Decide that ``run`` is suspended; its suspension hooks follow as a job."""
         core = self._core
         run.state = RunState.SUSPENDED
-        run._since = core.sched.time
-        run._epoch += 1
-        run._paused = True
-        core.freed.extend(core.arbiter.release(run, keep_draining=run._begun))
+        run._rec.since = core.sched.time
+        run._rec.epoch += 1
+        run._rec.paused = True
+        core.freed.extend(core.arbiter.release(run, keep_draining=run._rec.begun))
         core.arbiter.enqueue(run)
         if core.events:
             core.events.emit(Suspended(core.sched.time, run, by=by))
-        if not run._begun:
+        if not run._rec.begun:
             return
         self.drain(run)
-        if run._activation is not None and run._activation.program is not None:
+        if run._rec.activation is not None and run._rec.activation.program is not None:
             self._stop_program(run)
         ledger = core.ledger
-        for strand in run._strands:
+        for strand in run._rec.strands:
             ledger.pay_hook(strand)  # a suspended run owes nothing (see Hooks.await_hook)
-        if run._executing:
-            run._suspend_when_quiet = True
+        if run._rec.executing:
+            run._rec.suspend_when_quiet = True
         else:
             self.enqueue(self._suspension_hooks, run)
 
@@ -242,37 +242,37 @@ class Lifecycle:
         if not prev.live:
             return
         run.state = state
-        run._since = core.sched.time
-        run._epoch += 1
-        run._end_condition = condition
+        run._rec.since = core.sched.time
+        run._rec.epoch += 1
+        run._rec.end_condition = condition
         if core.live.get(run.command) is run:
             del core.live[run.command]
         if prev is not RunState.RUNNING:
             core.arbiter.withdraw(run)
         else:
-            core.freed.extend(core.arbiter.release(run, keep_draining=run._begun))
-        run._paused = False
+            core.freed.extend(core.arbiter.release(run, keep_draining=run._rec.begun))
+        run._rec.paused = False
         if core.events:
             event = Ended(core.sched.time, run, state=state, condition=condition, by=by)
             core.events.emit(event)
-        if not run._begun:
-            if not run._task_spawned:
+        if not run._rec.begun:
+            if not run._rec.task_spawned:
                 self.finalize(run)
             return  # the task, when it starts, sees the run is over and finalizes it
         self.drain(run)
-        activation = run._activation
+        activation = run._rec.activation
         assert activation is not None
         if activation.program is not None:
             self._stop_program(run)
             self.enqueue(self._step_end_hooks, run)
             return
-        for strand in run._strands:
+        for strand in run._rec.strands:
             if strand.resume_event is not None:
                 strand.resume_event.set()
             if not from_task:
                 strand.cancel_task()  # a group's child strand: its own task ends at once
-        if not from_task and run._scope is not None:
-            run._scope.cancel()
+        if not from_task and run._rec.scope is not None:
+            run._rec.scope.cancel()
 
     def fail(self, run: Run, exc: BaseException, from_task: bool = True) -> None:
         """``run``'s code raised ``exc``: it fails (reported; only reported if already ended)."""
@@ -323,13 +323,13 @@ class Lifecycle:
 
     def go(self, run: Run, epoch: int) -> None:
         """All predecessors stopped: begin a fresh run, or resume a suspended one."""
-        if run._epoch != epoch or run.state is not RunState.RUNNING:
+        if run._rec.epoch != epoch or run.state is not RunState.RUNNING:
             return
-        if run._begun:
+        if run._rec.begun:
             self._resume_hooks(run, epoch)
             return
-        run._paused = False  # suspended before it began: nothing to hold, it simply begins now
-        if run._task_spawned:
+        run._rec.paused = False  # suspended before it began: nothing to hold, it simply begins now
+        if run._rec.task_spawned:
             return  # its task has not run yet: it begins when it does, now that it may
         core = self._core
         held = core.record.enter(run, "start")  # a lazy command's factory runs here
@@ -340,14 +340,14 @@ class Lifecycle:
             return
         finally:
             core.record.leave(held)
-        run._activation = activation
+        run._rec.activation = activation
         if core.events:
             core.events.emit(Started(core.sched.time, run))
         if activation.body is not None:
             strand = Strand(run)
             core.ledger.owe_slice(strand)  # the start segment
-            run._strands.append(strand)
-            run._task_spawned = True
+            run._rec.strands.append(strand)
+            run._rec.task_spawned = True
             backend = core.backend
             assert backend is not None
             backend.spawn(
@@ -359,11 +359,11 @@ class Lifecycle:
     def _start_program(self, run: Run) -> None:
         """A step program's start segment, inline."""
         core = self._core
-        activation = run._activation
+        activation = run._rec.activation
         assert activation is not None
         program = activation.program
         assert program is not None
-        run._begun = True
+        run._rec.begun = True
         ticker = core.ticker
         started = perf_counter()
         held = core.record.enter(run, "start")
@@ -387,17 +387,17 @@ class Lifecycle:
             return
         if run.state is RunState.SUSPENDED:  # suspended before its task ran: begin when resumed
             core.ledger.pay_slice(strand)
-            run._strands.remove(strand)
-            run._task_spawned = False
+            run._rec.strands.remove(strand)
+            run._rec.task_spawned = False
             return
-        run._begun = True
-        activation = run._activation
+        run._rec.begun = True
+        activation = run._rec.activation
         assert activation is not None
         assert activation.body is not None
         outer: BaseException | None = None
         try:
             with anyio.CancelScope() as scope:
-                run._scope = scope
+                run._rec.scope = scope
                 await drive(strand, activation.body(Context(run, strand)))
         except core.cancelled_exc as exc:  # cancelled from outside the scheduler
             outer = exc
@@ -410,7 +410,7 @@ class Lifecycle:
                 self.end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
         core.ledger.pay_slice(strand)  # (the driver has paid it on every exit)
         with anyio.CancelScope(shield=True):
-            tail = run._hook_tail
+            tail = run._rec.hook_tail
             if tail is not None:  # a suspension or resume hook still running goes first
                 await tail.wait()
             hooks = core.hooks
@@ -421,47 +421,47 @@ class Lifecycle:
             raise outer
 
     def _suspension_hooks(self, run: Run) -> None:
-        if not run.state.live or not run._draining:
+        if not run.state.live or not run._rec.draining:
             return  # ended meanwhile: the terminal path stops it
         calls: list[HookCall] = []
-        if not run._hooks_suspended:
-            run._hooks_suspended = True
-            activation = run._activation
+        if not run._rec.hooks_suspended:
+            run._rec.hooks_suspended = True
+            activation = run._rec.activation
             assert activation is not None
-            calls = suspension_calls(activation, run._frames)
+            calls = suspension_calls(activation, run._rec.frames)
         self._core.hooks.then(run, calls, self._suspension_done)
 
     def _suspension_done(self, run: Run) -> None:
-        if run.state.live and run._draining:
+        if run.state.live and run._rec.draining:
             self.stopped(run, terminal=False)
 
     def _resume_hooks(self, run: Run, epoch: int) -> None:
         core = self._core
         calls: list[HookCall] = []
-        if run._hooks_suspended:
-            run._hooks_suspended = False
-            activation = run._activation
+        if run._rec.hooks_suspended:
+            run._rec.hooks_suspended = False
+            activation = run._rec.activation
             assert activation is not None
-            calls = resume_calls(activation, run._frames)
+            calls = resume_calls(activation, run._rec.frames)
 
         def unpause(run: Run) -> None:
-            if run._epoch != epoch or run.state is not RunState.RUNNING:
+            if run._rec.epoch != epoch or run.state is not RunState.RUNNING:
                 return
-            run._paused = False
+            run._rec.paused = False
             ledger = core.ledger
-            for strand in run._strands:
+            for strand in run._rec.strands:
                 if strand.resume_event is not None:
                     ledger.owe_slice(strand)  # owed: until it is parked at the gate again
                     strand.resume_event.set()
                 elif strand.hook_owed:
                     ledger.owe_hook(strand)  # its hook, not held meanwhile, is owed again
-            activation = run._activation
+            activation = run._rec.activation
             if activation is not None and activation.program is not None:
-                wake_at = run._wake_at
+                wake_at = run._rec.wake_at
                 if wake_at is None or wake_at <= core.sched.time:
                     core.step_active[run] = None
                 else:
-                    run._timer = core.timers.wake_run_at(run, wake_at)
+                    run._rec.timer = core.timers.wake_run_at(run, wake_at)
 
         core.hooks.then(run, calls, unpause)
 
@@ -469,9 +469,11 @@ class Lifecycle:
         self._core.hooks.then(run, self._terminal_calls(run), self._stopped_terminal)
 
     def _terminal_calls(self, run: Run) -> list[HookCall]:
-        activation = run._activation
+        activation = run._rec.activation
         assert activation is not None
-        return end_calls(activation, run._end_condition or EndCondition.INTERRUPTED, frame=False)
+        return end_calls(
+            activation, run._rec.end_condition or EndCondition.INTERRUPTED, frame=False
+        )
 
     def _stopped_terminal(self, run: Run) -> None:
         self.stopped(run, terminal=True)
@@ -481,23 +483,23 @@ class Lifecycle:
 
     def stopped(self, run: Run, terminal: bool) -> None:
         """``run`` has stopped executing: release the handover to whoever waits for it."""
-        if run._draining:
-            run._draining = False
+        if run._rec.draining:
+            run._rec.draining = False
             self._core.ledger.pay()  # owed since it began to drain (drain)
         self._core.arbiter.stopped(run)
-        waiters, run._drain_waiters = run._drain_waiters, []
+        waiters, run._rec.drain_waiters = run._rec.drain_waiters, []
         for waiter, epoch in waiters:
-            if waiter._epoch == epoch:
-                waiter._pending_preds -= 1
-                if waiter._pending_preds == 0:
+            if waiter._rec.epoch == epoch:
+                waiter._rec.pending_preds -= 1
+                if waiter._rec.pending_preds == 0:
                     self.enqueue(self.go, waiter, epoch)
         if terminal:
             self.finalize(run)
 
     def finalize(self, run: Run) -> None:
         """``run`` is over for good: drop its frames and strands, wake its waiters."""
-        run._finalized = True
-        run._strands.clear()
-        run._frames.clear()
-        if run._done_event is not None:
-            run._done_event.set()
+        run._rec.finalized = True
+        run._rec.strands.clear()
+        run._rec.frames.clear()
+        if run._rec.done_event is not None:
+            run._rec.done_event.set()

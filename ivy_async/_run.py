@@ -1,13 +1,15 @@
 """One execution of a command on a scheduler: the handle ``schedule`` returns.
 
 The public face is small (``command``, ``state``, ``done``, ``exception``, ``wait()``,
-``cancel()``);
-the slots below it are the scheduler's bookkeeping, documented where the scheduler uses them.
+``cancel()``). What the scheduler's machinery keeps about a run is apart from it, in the run's
+`RunRecord` (``run._rec``): declared fields, each documented, that only the machinery reads and
+writes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Hashable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import anyio
@@ -19,7 +21,7 @@ if TYPE_CHECKING:
     from ._driver import Strand
     from ._scheduler import Scheduler
 
-__all__ = ["DoneSignal", "FrameWatcher", "Frames", "Run"]
+__all__ = ["DoneSignal", "FrameWatcher", "Frames", "Run", "RunRecord"]
 
 FrameWatcher = Callable[["Activation", bool], None]
 """Told ``(activation, True)`` when a frame starts and ``(activation, False)`` when it ends."""
@@ -74,6 +76,58 @@ class DoneSignal:
         await self.event.wait()
 
 
+@dataclass(slots=True, eq=False)
+class RunRecord:
+    """The scheduler's own record of one run: what its machinery (the reactor, the tick, the
+    hooks, the driver, the arbiter and the compositions) keeps about the run, apart from the
+    handle users hold. `Run` carries it as ``_rec``; no user code sees it."""
+
+    since: float
+    """Scheduler time of the last state change (snapshots)."""
+    seq: int = 0
+    """Arrival order in the waiting line (set by the arbiter when the run queues)."""
+    epoch: int = 0
+    """Counts suspensions and resumptions, so a stale drain or wake-up can tell it is stale."""
+    activation: Activation | None = None
+    """The command's per-run state, from the start on (``None`` before and after)."""
+    begun: bool = False
+    """The start segment has run: an end now calls the end hook."""
+    task_spawned: bool = False
+    """A coroutine body: the run has a task of its own."""
+    finalized: bool = False
+    """The end hook returned and every waiter was told."""
+    done_event: anyio.Event | DoneSignal | None = None
+    """Set when the run is finalized (made on the first ``wait()``)."""
+    drain_waiters: list[tuple[Run, int]] = field(default_factory=list)
+    """Runs waiting for this one to drain, each with its epoch when it started waiting."""
+    draining: bool = False
+    """Being ended or suspended: its hooks run, its requirements are not yet free."""
+    pending_preds: int = 0
+    """How many predecessors this run still waits to drain before it starts or resumes."""
+    end_condition: EndCondition | None = None
+    """How the run ended (for the end hook), once decided."""
+    hooks_suspended: bool = False
+    """The suspension hooks ran and the resumption hooks have not yet."""
+    suspend_when_quiet: bool = False
+    """Suspend this run as soon as no slice of it executes (asked for from inside a slice)."""
+    executing: int = 0
+    """How many of the run's strands execute body code now."""
+    paused: bool = False
+    """Suspended: nothing is sent or thrown into its body until it resumes."""
+    frames: Frames = field(default_factory=Frames)
+    """The children running inline in it (``ctx.run``)."""
+    hook_tail: anyio.Event | None = None
+    """Set when the run's last async hook returns."""
+    scope: Any = None
+    """The cancel scope of the run's task (a coroutine body)."""
+    strands: list[Strand] = field(default_factory=list)
+    """The run's body coroutines: one, or one per concurrent child."""
+    wake_at: float | None = None
+    """A step program's next wake-up time, when it sleeps."""
+    timer: Any = None
+    """Its entry in the timers while it sleeps (to cancel it)."""
+
+
 class Run:
     """One run of a [`Command`][ivy_async.Command], returned by
     [`Scheduler.schedule`][ivy_async.Scheduler.schedule].
@@ -86,32 +140,11 @@ class Run:
     """
 
     __slots__ = (
-        "_activation",
-        "_begun",
-        "_done_event",
-        "_drain_waiters",
-        "_draining",
-        "_end_condition",
-        "_epoch",
-        "_executing",
-        "_finalized",
-        "_frames",
-        "_hook_tail",
-        "_hooks_suspended",
-        "_paused",
-        "_pending_preds",
         "_priority",
+        "_rec",
         "_requires",
         "_sched",
         "_scheduled_at",
-        "_scope",
-        "_seq",
-        "_since",
-        "_strands",
-        "_suspend_when_quiet",
-        "_task_spawned",
-        "_timer",
-        "_wake_at",
         "blocked_by",
         "command",
         "exception",
@@ -131,28 +164,8 @@ class Run:
         self._requires: frozenset[Hashable] = command.requires
         self._priority = command.priority
         self._scheduled_at = scheduled_at
-        self._seq = 0
-        self._since = scheduler.time  # scheduler time of the last state change (snapshots)
-        self._epoch = 0
-        self._activation: Activation | None = None
-        self._begun = False
-        self._task_spawned = False
-        self._finalized = False
-        self._done_event: anyio.Event | DoneSignal | None = None
-        self._drain_waiters: list[tuple[Run, int]] = []
-        self._draining = False
-        self._pending_preds = 0
-        self._end_condition: EndCondition | None = None
-        self._hooks_suspended = False
-        self._suspend_when_quiet = False
-        self._executing = 0
-        self._paused = False
-        self._frames = Frames()
-        self._hook_tail: anyio.Event | None = None  # set when this run's last async hook returns
-        self._scope: Any = None
-        self._strands: list[Strand] = []
-        self._wake_at: float | None = None
-        self._timer: Any = None
+        self._rec = RunRecord(since=scheduler.time)
+        """The scheduler's own record of this run (its machinery reads and writes it)."""
 
     @property
     def done(self) -> bool:
@@ -184,10 +197,10 @@ class Run:
 
         Never raises for the command's own failure: look at [`exception`][ivy_async.Run.exception].
         """
-        if not self._finalized:
-            if self._done_event is None:
-                self._done_event = anyio.Event()
-            await self._done_event.wait()
+        if not self._rec.finalized:
+            if self._rec.done_event is None:
+                self._rec.done_event = anyio.Event()
+            await self._rec.done_event.wait()
         return self.state
 
     def cancel(self) -> None:
@@ -197,10 +210,10 @@ class Run:
     def _on_done(self, callback: Callable[[], None]) -> Callable[[], None]:
         """Call ``callback()`` when the run is over, before its waiters wake (a proxy counts
         its wake-up so); returns what forgets it."""
-        signal = self._done_event
+        signal = self._rec.done_event
         if not isinstance(signal, DoneSignal):
             signal = DoneSignal(signal if signal is not None else anyio.Event())
-            self._done_event = signal
+            self._rec.done_event = signal
         callbacks = signal.callbacks
         callbacks.append(callback)
 

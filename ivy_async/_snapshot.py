@@ -218,8 +218,8 @@ def _run_snapshot(run: Run, now: float) -> RunSnapshot:
         state=run.state,
         priority=run._priority,
         requires=tuple(sorted(requirement_label(r) for r in run._requires)),
-        since=run._since,
-        time_in_state=max(0.0, now - run._since),
+        since=run._rec.since,
+        time_in_state=max(0.0, now - run._rec.since),
         blocked_by=None if blocked_by is None else blocked_by.command.name,
         scheduled_at=run._scheduled_at,
         children=_children_of(run),
@@ -228,9 +228,9 @@ def _run_snapshot(run: Run, now: float) -> RunSnapshot:
 
 
 def _children_of(run: Run) -> tuple[FrameSnapshot, ...]:
-    frames = list(run._frames)
+    frames = list(run._rec.frames)
     if not frames:
-        root = run._activation
+        root = run._rec.activation
         nested = None if root is None else _program_children(root, 0)
         return nested or ()
     # Each frame knows the frame it runs inside: nest by that, so a deadline's children appear

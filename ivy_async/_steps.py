@@ -75,15 +75,15 @@ def _is_async(fn: object) -> bool:
 def _begin(run: Run, child: Command, owner: object) -> Activation:
     """Activate ``child`` of the step program ``owner`` for this run and make it a frame."""
     activation = child._activate(run)
-    activation.parent = next((f for f in run._frames if f.program is owner), None)
-    run._frames.append(activation)
+    activation.parent = next((f for f in run._rec.frames if f.program is owner), None)
+    run._rec.frames.append(activation)
     return activation
 
 
 def _end_calls(run: Run, activation: Activation, condition: EndCondition) -> list[HookCall]:
     """Take ``activation`` off the frames; return the calls of its end hooks."""
-    if activation in run._frames:
-        run._frames.remove(activation)
+    if activation in run._rec.frames:
+        run._rec.frames.remove(activation)
     return end_calls(activation, condition, frame=True)
 
 
@@ -119,7 +119,7 @@ def _halted(run: Run) -> bool:
     """True once the run is suspended or ended, possibly by a child's end hook in this very
     step: from then on no child may start or be stepped (the scheduler ends or suspends those
     that are active)."""
-    return run._paused or run.state is not RunState.RUNNING
+    return run._rec.paused or run.state is not RunState.RUNNING
 
 
 class SequenceProgram:

@@ -109,7 +109,7 @@ class Ticker:
                     ledger.owe(core.gate.release())
                     ledger.owe(core.timers.release_due(now, due))
                     for run in due:
-                        run._wake_at = None  # its timer has fired
+                        run._rec.wake_at = None  # its timer has fired
                     ledger.owe(core.timers.poll_predicates())
                 finally:
                     core.record.leave(held)
@@ -237,9 +237,9 @@ class Ticker:
         watch = core.watch
         raised = core.fatal.raised
         for run in batch:
-            if run.state is not RunState.RUNNING or run._paused:
+            if run.state is not RunState.RUNNING or run._rec.paused:
                 continue
-            program = run._activation.program  # type: ignore[union-attr]
+            program = run._rec.activation.program  # type: ignore[union-attr]
             started = perf_counter()
             if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
                 watch.since = started
@@ -267,11 +267,11 @@ class Ticker:
                 core.lifecycle.end(run, RunState.FINISHED, EndCondition.NATURALLY)
             return
         if result is False:
-            run._wake_at = None
-            if run.state is RunState.RUNNING and not run._paused:
+            run._rec.wake_at = None
+            if run.state is RunState.RUNNING and not run._rec.paused:
                 core.step_active[run] = None
             return
         core.step_active.pop(run, None)
-        run._wake_at = float(result)
-        if run.state is RunState.RUNNING and not run._paused:
-            run._timer = core.timers.wake_run_at(run, run._wake_at)
+        run._rec.wake_at = float(result)
+        if run.state is RunState.RUNNING and not run._rec.paused:
+            run._rec.timer = core.timers.wake_run_at(run, run._rec.wake_at)

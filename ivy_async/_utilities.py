@@ -309,7 +309,7 @@ async def _wait_counted(ctx: Context, inner: Run) -> None:
     The run's end owes this body's slice before it wakes it, so the tick in which the inner run
     ends waits for the proxy to finish too.
     """
-    if inner._finalized:
+    if inner._rec.finalized:
         return
     strand = ctx._strand
     ledger = ctx._sched._ledger

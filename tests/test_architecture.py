@@ -58,28 +58,7 @@ BACKEND_COMPARISONS: frozenset[Key] = frozenset()  # every backend test is in _b
 # of its own; the others are flags of the scheduler set by the code that runs user code.
 PRIVATE_WRITES: frozenset[Key] = frozenset(
     {
-        ("_arbiter.py", "_seq"),
         ("_backends/asyncio.py", "_asyncio_future_blocking"),  # asyncio's own future protocol
-        ("_driver.py", "_executing"),
-        ("_driver.py", "_suspend_when_quiet"),
-        ("_hooks.py", "_hook_tail"),
-        ("_reactor.py", "_activation"),
-        ("_reactor.py", "_begun"),
-        ("_reactor.py", "_drain_waiters"),
-        ("_reactor.py", "_draining"),
-        ("_reactor.py", "_end_condition"),
-        ("_reactor.py", "_epoch"),
-        ("_reactor.py", "_finalized"),
-        ("_reactor.py", "_hooks_suspended"),
-        ("_reactor.py", "_paused"),
-        ("_reactor.py", "_pending_preds"),
-        ("_reactor.py", "_scope"),
-        ("_reactor.py", "_since"),
-        ("_reactor.py", "_suspend_when_quiet"),
-        ("_reactor.py", "_task_spawned"),
-        ("_reactor.py", "_timer"),
-        ("_ticking.py", "_timer"),
-        ("_ticking.py", "_wake_at"),
     }
 )
 

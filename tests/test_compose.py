@@ -1027,10 +1027,10 @@ async def test_a_step_group_of_waits_sleeps_until_the_earliest_deadline(
     run = sched.schedule(parallel(wait(2.0), wait(1.0)))
     await sched.settle()
     assert sched.statistics().stepped == 0
-    assert run._wake_at == 1.0
+    assert run._rec.wake_at == 1.0
     clock.advance(1.0)
     await sched.tick()
-    assert run._wake_at == 2.0
+    assert run._rec.wake_at == 2.0
     clock.advance(1.0)
     await sched.tick()
     assert run.state is RunState.FINISHED

@@ -731,7 +731,7 @@ async def test_time_sleep_in_a_start_segment_between_periodic_ticks_is_reported_
 
 def _held(run: Run) -> bool:
     """The run's foreign await has completed and its driver holds the result for it."""
-    return any(strand.resume_event is not None for strand in run._strands)
+    return any(strand.resume_event is not None for strand in run._rec.strands)
 
 
 async def _until_held(run: Run) -> None:

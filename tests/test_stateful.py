@@ -492,7 +492,7 @@ class Rec:
     @property
     def started(self) -> bool:
         # A composition has no code of its own to see it begin: ask the scheduler.
-        return self.began or (self.spec.composed and self.run._begun)
+        return self.began or (self.spec.composed and self.run._rec.begun)
 
     def __repr__(self) -> str:
         return f"{self.cmd.name}#{id(self.run) % 10000}({self.run.state.name})"

@@ -169,7 +169,7 @@ async def test_a_waiting_wait_costs_nothing_per_tick(sched: Scheduler) -> None:
     run = sched.schedule(wait(10))
     await sched.settle()
     assert sched.statistics().stepped == 0  # on the timer heap: no step at each tick
-    assert run._wake_at == 10
+    assert run._rec.wake_at == 10
 
 
 async def test_wait_keeps_scheduler_time_across_a_suspension(

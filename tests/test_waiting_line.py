@@ -81,7 +81,7 @@ class Line:
         owner = dict(self.arbiter.owner)
         candidates = [w for w in self.waiting if w._requires & set(freed)]
         granted = []
-        for run in sorted(candidates, key=lambda w: (-w._priority, w._seq)):
+        for run in sorted(candidates, key=lambda w: (-w._priority, w._rec.seq)):
             if not any(req in owner for req in run._requires):
                 granted.append(run)
                 owner.update(dict.fromkeys(run._requires, run))
@@ -90,7 +90,7 @@ class Line:
     def check_at_rest(self) -> None:
         """After serving everything freed: nobody waits who could go, and the tables agree."""
         arbiter = self.arbiter
-        assert arbiter.waiting() == sorted(self.waiting, key=lambda w: (-w._priority, w._seq))
+        assert arbiter.waiting() == sorted(self.waiting, key=lambda w: (-w._priority, w._rec.seq))
         for run in self.waiting:
             assert any(req in arbiter.owner for req in run._requires) or not run._requires
         for req in REQS:

@@ -385,8 +385,33 @@ class HandoverResult(NamedTuple):
     max_ticks: int
 
 
-async def handover(samples: int, built: bool = False) -> HandoverResult:
-    """Schedule a higher-priority command onto a running one's requirement, ``samples`` times."""
+def _handover_command(
+    kind: str,
+    name: str,
+    body: Callable[[Context], Coroutine[Any, Any, None]],
+    start: Callable[[], None] | None,
+    **options: Any,
+) -> Command:
+    """A coroutine command of ``body``, or a built one calling ``start`` and an empty execute."""
+    if kind == "coroutine":
+        return Command(body, name=name, requires=("arm",), **options)
+    cmd = Command.build().named(name).set_execute(lambda: None).requiring("arm")
+    if start is not None:
+        cmd = cmd.set_start(start)
+    if "on_end" in options:
+        cmd = cmd.set_end(options["on_end"])
+    if "priority" in options:
+        cmd = cmd.set_priority(options["priority"])
+    return cmd
+
+
+async def handover(
+    samples: int, victim_kind: str = "coroutine", newcomer_kind: str = "coroutine"
+) -> HandoverResult:
+    """Schedule a higher-priority command onto a running one's requirement, ``samples`` times.
+
+    ``victim_kind`` and ``newcomer_kind`` are ``"coroutine"`` or ``"built"``; a built
+    newcomer's first line is its ``start()``."""
     marks: dict[str, int] = {}
     ticks_seen = [0]
 
@@ -412,21 +437,13 @@ async def handover(samples: int, built: bool = False) -> HandoverResult:
     max_ticks = 0
     async with Scheduler(period=None, clock=VirtualClock()) as sched:
         for i in range(samples + WARMUP_TICKS):
-            victim = Command(victim_body, name="victim", requires=("arm",), on_end=victim_end)
-            if built:
-                newcomer = (
-                    Command.build()
-                    .named("newcomer")
-                    .set_start(newcomer_start)
-                    .set_execute(lambda: None)
-                    .requiring("arm")
-                    .set_priority(1)
-                )
-            else:
-                newcomer = Command(newcomer_body, name="newcomer", requires=("arm",), priority=1)
+            victim = _handover_command(victim_kind, "victim", victim_body, None, on_end=victim_end)
+            newcomer = _handover_command(
+                newcomer_kind, "newcomer", newcomer_body, newcomer_start, priority=1
+            )
             sched.schedule(victim)
             await sched.settle()
-            await sched.tick()  # the victim is parked at ctx.tick(), mid-run
+            await sched.tick()  # the victim is mid-run (a coroutine parked at ctx.tick())
             ticks_seen[0] += 1
             marks.clear()
             tick_at_schedule = ticks_seen[0]
@@ -494,7 +511,7 @@ async def waiting_line_us(kind: str, waiters: int, samples: int) -> float:
         await sched.settle()
         await sched.tick()
         for run in line:
-            _expect(run, RunState.QUEUED, "a waiter is not queued")
+            _expect(run, RunState.QUEUED, "waiting line: a waiter is not queued")
         bumper = Command(ticking, name="bumper", requires=("arm",), priority=2)
         for i in range(samples + WARMUP_TICKS):
             gc.disable()
@@ -504,22 +521,26 @@ async def waiting_line_us(kind: str, waiters: int, samples: int) -> float:
                 elapsed = clock_ns() - start
                 gc.enable()
                 await sched.settle()
-                _expect(run, RunState.RUNNING, "the bumper did not start")
-                _expect(holder, RunState.SUSPENDED, "the bumper did not suspend the holder")
+                _expect(run, RunState.RUNNING, "waiting line: the bumper did not start")
+                _expect(
+                    holder,
+                    RunState.SUSPENDED,
+                    "waiting line: the bumper did not suspend the holder",
+                )
                 gc.disable()
                 start = clock_ns()
                 cancel(run)
                 elapsed += clock_ns() - start
                 gc.enable()
                 await sched.settle()
-                _expect(holder, RunState.RUNNING, "the holder did not resume")
+                _expect(holder, RunState.RUNNING, "waiting line: the holder did not resume")
             else:
                 start = clock_ns()
                 cancel(holder)
                 elapsed = clock_ns() - start
                 gc.enable()
                 holder = line.popleft()
-                _expect(holder, RunState.RUNNING, "the front waiter did not start")
+                _expect(holder, RunState.RUNNING, "waiting line: the front waiter did not start")
                 line.append(schedule(waiter(waiters + 1 + i)))
                 await sched.settle()
             if i >= WARMUP_TICKS:
@@ -530,15 +551,21 @@ async def waiting_line_us(kind: str, waiters: int, samples: int) -> float:
 
 def _expect(run: Run, state: RunState, what: str) -> None:
     if run.state is not state:
-        raise RuntimeError(f"waiting line: {what} ({run!r} is {run.state.name})")
+        raise RuntimeError(f"{what} ({run!r} is {run.state.name})")
 
 
 # -- memory ---------------------------------------------------------------------------------------
 
 
+def _noop() -> None:
+    pass
+
+
 async def memory_per_parked_run(kind: str, n: int) -> float:
-    """Bytes traced by ``tracemalloc`` per run, over ``n`` runs parked in one of three ways:
-    ``tick`` (at ``ctx.tick()``), ``sleep`` (on a long ``ctx.sleep``) or ``suspended``."""
+    """Bytes traced by ``tracemalloc`` per run, over ``n`` live runs waiting in one of these
+    ways: coroutine runs at ``ctx.tick()`` (``tick``), on a long ``ctx.sleep`` (``sleep``) or
+    suspended (``suspended``); built runs executing every tick (``built``) or suspended
+    (``built suspended``). The commands are made before the count starts: only the runs count."""
 
     async def ticking(ctx: Context) -> None:
         while True:
@@ -549,11 +576,15 @@ async def memory_per_parked_run(kind: str, n: int) -> float:
 
     async with Scheduler(period=None, clock=VirtualClock()) as sched:
         # Warm up every code path once so caches and free lists are not counted.
-        warm = sched.schedule(Command(ticking, name="warm"))
-        await sched.settle()
-        await sched.tick()
-        warm.cancel()
-        await sched.settle()
+        for warm_cmd in (
+            Command(ticking, name="warm"),
+            Command.build().named("warm built").set_execute(_noop),
+        ):
+            warm = sched.schedule(warm_cmd)
+            await sched.settle()
+            await sched.tick()
+            warm.cancel()
+            await sched.settle()
         if kind == "suspended":
             cmds = [
                 Command(
@@ -564,20 +595,34 @@ async def memory_per_parked_run(kind: str, n: int) -> float:
                 )
                 for i in range(n)
             ]
+        elif kind == "built suspended":
+            cmds = [
+                Command.build()
+                .named(f"s{i}")
+                .set_execute(_noop)
+                .requiring(f"r{i}")
+                .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
+                for i in range(n)
+            ]
+        elif kind == "built":
+            cmds = [Command.build().named(f"b{i}").set_execute(_noop) for i in range(n)]
+        elif kind in ("tick", "sleep"):
+            body = ticking if kind == "tick" else sleeper
+            cmds = [Command(body, name=f"p{i}") for i in range(n)]
+        else:
+            raise ValueError(f"memory: no kind {kind!r}")
+        if kind.endswith("suspended"):
             # Takes every requirement, so it suspends them all at once; it is not counted.
             blocker: Command | None = Command(
                 sleeper, name="holder", requires=tuple(f"r{i}" for i in range(n)), priority=1
             )
         else:
-            body = ticking if kind == "tick" else sleeper
-            cmds = [Command(body, name=f"p{i}") for i in range(n)]
             blocker = None
         gc.collect()
         tracemalloc.start()
         try:
             before = tracemalloc.get_traced_memory()[0]
-            for cmd in cmds:
-                sched.schedule(cmd)
+            runs = [sched.schedule(cmd) for cmd in cmds]  # 8 bytes a run
             await sched.settle()
             if blocker is not None:
                 sched.schedule(blocker)
@@ -588,6 +633,9 @@ async def memory_per_parked_run(kind: str, n: int) -> float:
             after = tracemalloc.get_traced_memory()[0]
         finally:
             tracemalloc.stop()
+        expected = RunState.SUSPENDED if blocker is not None else RunState.RUNNING
+        for run in runs:
+            _expect(run, expected, f"memory ({kind}): a run is not {expected.name}")
         sched.cancel_all()
     return (after - before) / n
 

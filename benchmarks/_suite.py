@@ -3,13 +3,14 @@
 A row is ivy_async's figure beside its peer's (the bare event-loop floor or robotpy commands2),
 both measured in the same run: each round measures every side once, in turn, and the row keeps
 the median of each side over the rounds, so a noisy neighbour on a shared machine hits both
-sides alike. The ratio is ivy_async's median over the peer's; the target (from issue 6) says
-what the ratio, or the figure itself, should be.
+sides alike. The ratio is ivy_async's median over the peer's; the target says what the
+ratio, or the figure itself, should be. ``--only`` runs a few groups (:func:`select_groups`).
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
 import statistics
 import sys
 import time
@@ -24,7 +25,7 @@ from . import _ivy
 from .peers import commands2_peer
 from .peers.floor import floor_tick_us, trio_floor_tick_us
 
-__all__ = ["Config", "Row", "run_suite"]
+__all__ = ["GROUPS", "Config", "Row", "run_suite", "select_groups"]
 
 
 @dataclass(frozen=True)
@@ -205,112 +206,163 @@ def _watchdog_cost(cfg: Config, kind: str) -> Row:
     )
 
 
-def _rows(cfg: Config) -> Iterator[Row]:
-    ticks, rounds = cfg.ticks, cfg.rounds
-    backends = _ivy.available_backends()
-    c2 = _commands2_available()
-    big = max(cfg.sizes)
+@dataclass(frozen=True)
+class _Setup:
+    """What every group needs: the sizes, the backends and peers installed here."""
 
-    # Busy coroutine commands against the floor of their own event loop, and commands2.
-    for backend in backends:
+    cfg: Config
+    backends: list[str]
+    commands2: bool
+
+    @property
+    def big(self) -> int:
+        return max(self.cfg.sizes)
+
+
+Group = Callable[[_Setup], Iterator[Row]]
+GROUPS: dict[str, Group] = {}
+
+
+def _group(name: str) -> Callable[[Group], Group]:
+    """Register a group of rows under ``name`` (what ``--only`` selects), in table order."""
+
+    def register(fn: Group) -> Group:
+        GROUPS[name] = fn
+        return fn
+
+    return register
+
+
+@_group("busy coroutine")
+def _busy_coroutine(s: _Setup) -> Iterator[Row]:
+    """Busy coroutine commands against the floor of their own event loop, and commands2."""
+    ticks, rounds, big = s.cfg.ticks, s.cfg.rounds, s.big
+    for backend in s.backends:
         floor_name = "trio floor" if backend == "trio" else f"{backend} floor"
-        for n in cfg.sizes:
+        for n in s.cfg.sizes:
             target, limit = "", None
-            if n == big and backend == "asyncio":
-                target, limit = "≤ 1.7× floor", 1.7
+            if n == big and backend in ("asyncio", "trio"):
+                target, limit = f"≤ 1.5× {floor_name}", 1.5
             yield _pair(
                 "busy coroutine", f"N={n}", backend, rounds,
                 partial(_ivy.run_on, backend, _ivy.busy_coroutine_us, n, ticks), floor_name,
                 _floor(backend, n, ticks), target=target, limit=limit,
             )  # fmt: skip
-    if c2:
-        for backend in backends:
-            if backend == "trio":
-                continue
-            for n in cfg.sizes:
-                target, limit = "", None
-                if n == big and backend == "uvloop":
-                    target, limit = "≤ 1.4× commands2", 1.4
-                yield _pair(
-                    "busy coroutine", f"N={n}", backend, rounds,
-                    partial(_ivy.run_on, backend, _ivy.busy_coroutine_us, n, ticks),
-                    "commands2", partial(commands2_peer.busy_tick_us, n, ticks, 1),
-                    target=target, limit=limit,
-                )  # fmt: skip
+    if not s.commands2:
+        return
+    for backend in s.backends:
+        if backend == "trio":
+            continue
+        for n in s.cfg.sizes:
+            target, limit = "", None
+            if n == 10 and backend == "asyncio":  # a real robot's size
+                target, limit = "≤ 1.5× commands2", 1.5
+            if n == big and backend == "uvloop":
+                target, limit = "≤ 1.0× commands2", 1.0
+            yield _pair(
+                "busy coroutine", f"N={n}", backend, rounds,
+                partial(_ivy.run_on, backend, _ivy.busy_coroutine_us, n, ticks),
+                "commands2", partial(commands2_peer.busy_tick_us, n, ticks, 1),
+                target=target, limit=limit,
+            )  # fmt: skip
 
-    # Built commands and synchronous utilities against commands2 (they run inline in the tick).
+
+@_group("busy built/utility")
+def _busy_built(s: _Setup) -> Iterator[Row]:
+    """Built commands and synchronous utilities against commands2 (they run inline in the
+    tick). The target is on built commands; the utilities keep the earlier ≤ 1.0×."""
+    ticks, rounds, big = s.cfg.ticks, s.cfg.rounds, s.big
     kinds = ["Command.build().set_execute(fn)", *_ivy.utilities()]
     for kind in kinds:
-        for n in cfg.sizes:
-            target, limit = ("≤ 1.0× commands2", 1.0) if n == big else ("", None)
+        built = kind.startswith("Command.build")
+        for n in s.cfg.sizes:
+            target, limit = "", None
+            if n == big:
+                target, limit = ("≤ 0.4× commands2", 0.4) if built else ("≤ 1.0× commands2", 1.0)
             ivy_side = (
                 partial(_ivy.run_on, "asyncio", _ivy.busy_built_us, n, ticks)
-                if kind.startswith("Command.build")
+                if built
                 else partial(_ivy.run_on, "asyncio", _ivy.utility_us, kind, n, ticks)
             )
             yield _pair(
                 "busy built/utility", f"{kind} N={n}", "asyncio", rounds, ivy_side, "commands2",
-                partial(commands2_peer.busy_tick_us, n, ticks, 1) if c2 else None,
+                partial(commands2_peer.busy_tick_us, n, ticks, 1) if s.commands2 else None,
                 target=target, limit=limit,
             )  # fmt: skip
     if hasattr(ivy_async, "instant"):
-        n = big
         yield _pair(
-            "busy built/utility", f"instant(fn): schedule {n} + settle", "asyncio", rounds,
-            partial(_ivy.run_on, "asyncio", _ivy.instant_us, n, 3), "", None, unit="µs",
+            "busy built/utility", f"instant(fn): schedule {big} + settle", "asyncio", rounds,
+            partial(_ivy.run_on, "asyncio", _ivy.instant_us, big, 3), "", None, unit="µs",
         )  # fmt: skip
 
-    # The stall watchdog's slice record, on the two hot paths it touches.
+
+@_group("stall watchdog")
+def _stall_watchdog(s: _Setup) -> Iterator[Row]:
+    """The stall watchdog's slice record, on the two hot paths it touches."""
     for kind in ("coroutine", "built"):
-        yield _watchdog_cost(cfg, kind)
+        yield _watchdog_cost(s.cfg, kind)
 
-    # Mixed: 10% busy, 90% on long timers.
-    for backend in [b for b in backends if b != "trio"]:
-        n = big
+
+@_group("mixed 10% busy / 90% sleeping")
+def _mixed(s: _Setup) -> Iterator[Row]:
+    """Mixed: 10% busy, 90% on long timers."""
+    for backend in [b for b in s.backends if b != "trio"]:
         yield _pair(
-            "mixed 10% busy / 90% sleeping", f"N={n}", backend, rounds,
-            partial(_ivy.run_on, backend, _ivy.mixed_us, n, ticks), "commands2",
-            partial(commands2_peer.mixed_tick_us, n, ticks, 1) if c2 else None,
-            target="≤ 0.3× commands2", limit=0.3 if backend == "asyncio" else None,
+            "mixed 10% busy / 90% sleeping", f"N={s.big}", backend, s.cfg.rounds,
+            partial(_ivy.run_on, backend, _ivy.mixed_us, s.big, s.cfg.ticks), "commands2",
+            partial(commands2_peer.mixed_tick_us, s.big, s.cfg.ticks, 1) if s.commands2 else None,
+            target="≤ 0.2× commands2", limit=0.2 if backend == "asyncio" else None,
         )  # fmt: skip
 
-    # Parked: 10 working + many waiting, against the 10 alone.
-    for backend in backends:
+
+@_group("parked")
+def _parked(s: _Setup) -> Iterator[Row]:
+    """Parked: 10 working + many waiting, against the 10 alone."""
+    cfg = s.cfg
+    for backend in s.backends:
         yield _pair(
-            "parked", f"10 working + {cfg.parked} waiting", backend, rounds,
-            partial(_ivy.run_on, backend, _ivy.parked_us, 10, cfg.parked, ticks),
+            "parked", f"10 working + {cfg.parked} waiting", backend, cfg.rounds,
+            partial(_ivy.run_on, backend, _ivy.parked_us, 10, cfg.parked, cfg.ticks),
             "10 alone",
-            partial(_ivy.run_on, backend, _ivy.parked_us, 10, 0, ticks),
+            partial(_ivy.run_on, backend, _ivy.parked_us, 10, 0, cfg.ticks),
             target="≤ 1.2× the 10 alone", limit=1.2 if backend == "asyncio" else None,
         )  # fmt: skip
 
-    # schedule() with few and many live runs.
+
+@_group("schedule()")
+def _schedule(s: _Setup) -> Iterator[Row]:
+    """schedule() with few and many live runs."""
+    cfg = s.cfg
     few, many = cfg.schedule_live
-    for backend in backends:
+    for backend in s.backends:
         yield _pair(
-            "schedule()", f"{many} live vs {few} live", backend, rounds,
+            "schedule()", f"{many} live vs {few} live", backend, cfg.rounds,
             partial(_ivy.run_on, backend, _ivy.schedule_cost_us, many, cfg.schedule_samples),
             f"{few} live",
             partial(_ivy.run_on, backend, _ivy.schedule_cost_us, few, cfg.schedule_samples),
             unit="µs", target="ratio ≤ 1.2", limit=1.2 if backend == "asyncio" else None,
         )  # fmt: skip
-    if c2:
+    if s.commands2:
         yield _pair(
-            "schedule()", f"commands2: {many} live vs {few} live", "-", rounds,
+            "schedule()", f"commands2: {many} live vs {few} live", "-", cfg.rounds,
             partial(commands2_peer.schedule_cost_us, many, cfg.schedule_samples),
             f"{few} live", partial(commands2_peer.schedule_cost_us, few, cfg.schedule_samples),
             unit="µs",
         )  # fmt: skip
 
-    # The waiting line: serving it costs O(log N) per waiter started or resumed, not O(N).
+
+@_group("waiting line")
+def _waiting_line(s: _Setup) -> Iterator[Row]:
+    """The waiting line: serving it costs O(log N) per waiter started or resumed, not O(N)."""
+    cfg = s.cfg
     few, many = cfg.waiting_line
     for kind, name in (
         ("bumper", "bumper schedule+cancel"),
         ("handover", "cancel holder, next starts"),
     ):
-        for backend in backends:
+        for backend in s.backends:
             yield _pair(
-                "waiting line", f"{name}: {many} vs {few} waiters", backend, rounds,
+                "waiting line", f"{name}: {many} vs {few} waiters", backend, cfg.rounds,
                 partial(_ivy.run_on, backend, _ivy.waiting_line_us, kind, many,
                         cfg.waiting_line_samples),
                 f"{few} waiters",
@@ -319,59 +371,91 @@ def _rows(cfg: Config) -> Iterator[Row]:
                 unit="µs", target="ratio ≤ 2", limit=2.0,
             )  # fmt: skip
 
-    # Handover: schedule a higher-priority command → victim's end hook → newcomer's first line.
-    for backend in backends:
-        for built in (False, True):
-            results = [
-                _ivy.run_on(backend, _ivy.handover, cfg.handover_samples, built)
-                for _ in range(rounds)
-            ]
-            peer_us = (
-                _median(
-                    [
-                        commands2_peer.interrupt_schedule_us(cfg.handover_samples).median_us
-                        for _ in range(rounds)
-                    ]
+
+# The handovers measured: (victim, newcomer, the target's ratio to commands2 on asyncio or None).
+HANDOVERS: tuple[tuple[str, str, float | None], ...] = (
+    ("coroutine", "coroutine", 3.0),
+    ("built", "built", 1.5),
+    ("coroutine", "built", None),
+)
+
+
+@_group("handover")
+def _handover(s: _Setup) -> Iterator[Row]:
+    """Handover: schedule a higher-priority command onto a running one's requirement → the
+    victim's end hook → the newcomer's first line (a coroutine's first line, a built command's
+    ``start()``), against commands2's interrupting ``schedule()`` (which does it all in the call),
+    measured in turn round by round. Any extra tick misses the target whatever the ratio."""
+    cfg = s.cfg
+    for backend in s.backends:
+        for victim, newcomer, ratio_limit in HANDOVERS:
+            results: list[_ivy.HandoverResult] = []
+            peer: list[float] = []
+            for _ in range(cfg.rounds):
+                results.append(
+                    _ivy.run_on(backend, _ivy.handover, cfg.handover_samples, victim, newcomer)
                 )
-                if c2 and backend == "asyncio" and not built
-                else None
-            )
-            kind = "built" if built else "coroutine"
+                if s.commands2:
+                    peer.append(
+                        commands2_peer.interrupt_schedule_us(cfg.handover_samples).median_us
+                    )
             ticks_taken = max(r.max_ticks for r in results)
+            limit = None
+            target = "0 extra ticks"
+            if ratio_limit is not None:
+                target = f"≤ {ratio_limit:g}× commands2, 0 extra ticks"
+                if backend == "asyncio" and peer:
+                    limit = ratio_limit if ticks_taken == 0 else 0.0
             yield Row(
                 group="handover",
-                name=f"{kind}: schedule → newcomer's first line",
+                name=f"{victim} → {newcomer}: schedule → first line",
                 backend=backend,
                 value=_median([r.to_first_line_us for r in results]),
                 unit="µs",
-                peer="commands2 interrupting schedule()" if peer_us is not None else "",
-                peer_value=peer_us,
-                target="≤ 50 µs, 0 extra ticks",
-                limit=50.0 if ticks_taken == 0 else 0.0,
-                limit_of="value",
+                peer="commands2 schedule()" if peer else "",
+                peer_value=_median(peer) if peer else None,
+                target=target,
+                limit=limit,
                 note=(
                     f"victim's end hook at {_median([r.to_end_hook_us for r in results]):.1f} µs;"
                     f" extra ticks: {ticks_taken}"
                 ),
-                samples={"first line": [r.to_first_line_us for r in results]},
+                samples={"first line": [r.to_first_line_us for r in results], "commands2": peer},
             )
 
-    # Memory per parked run.
-    for kind in ("tick", "sleep", "suspended"):
-        n = cfg.memory_runs
+
+# The memory rows: (kind for memory_per_parked_run, name, limit in KiB).
+MEMORY_KINDS: tuple[tuple[str, str, float], ...] = (
+    ("tick", "coroutine at ctx.tick()", 3.0),
+    ("sleep", "coroutine asleep", 3.0),
+    ("suspended", "coroutine suspended", 3.0),
+    ("built", "built, executing", 1.0),
+    ("built suspended", "built, suspended", 1.0),
+)
+
+
+@_group("memory")
+def _memory(s: _Setup) -> Iterator[Row]:
+    """Memory per live run, parked in each way it can wait."""
+    n = s.cfg.memory_runs
+    for kind, name, limit in MEMORY_KINDS:
         value = _ivy.run_on("asyncio", _ivy.memory_per_parked_run, kind, n)
         yield Row(
             group="memory",
-            name=f"per run parked at {kind} (tracemalloc over {n})",
+            name=f"per run: {name} (tracemalloc, {n} runs)",
             backend="asyncio",
             value=value / 1024.0,
             unit="KiB",
-            target="≤ 3 KB",
-            limit=3000 / 1024.0,
+            target=f"≤ {limit:g} KiB",
+            limit=limit,
             limit_of="value",
         )
 
-    # The periodic loop on the real clock.
+
+@_group("periodic loop")
+def _periodic(s: _Setup) -> Iterator[Row]:
+    """The periodic loop on the real clock."""
+    cfg = s.cfg
     period = 0.01
     result = _ivy.run_on(
         "asyncio", _ivy.periodic, period, cfg.periodic_ticks, cfg.periodic_commands
@@ -392,10 +476,14 @@ def _rows(cfg: Config) -> Iterator[Row]:
         ),
     )
 
-    # Compositions, once they exist.
+
+@_group("compositions")
+def _compositions(s: _Setup) -> Iterator[Row]:
+    """Compositions, once they exist."""
+    cfg = s.cfg
+    n = cfg.composition_size
     if hasattr(ivy_async, "sequential") and hasattr(ivy_async, "instant"):
-        n = cfg.composition_size
-        us, took = _ivy.run_on("asyncio", _ivy.composition_us, "sequential", n, rounds)
+        us, took = _ivy.run_on("asyncio", _ivy.composition_us, "sequential", n, cfg.rounds)
         yield Row(
             group="compositions",
             name=f"sequential of {n} instants: schedule → done",
@@ -406,62 +494,96 @@ def _rows(cfg: Config) -> Iterator[Row]:
             note=f"ticks taken: {took}",
         )
     if hasattr(ivy_async, "parallel"):
-        n = cfg.composition_size
-        for backend in backends:
+        for backend in s.backends:
             yield _pair(
-                "compositions", f"parallel of {n} busy coroutines", backend, rounds,
-                partial(_parallel_us, backend, n, ticks),
+                "compositions", f"parallel of {n} busy coroutines", backend, cfg.rounds,
+                partial(_parallel_us, backend, n, cfg.ticks),
                 f"{n} scheduled alone",
-                partial(_ivy.run_on, backend, _ivy.busy_coroutine_us, n, ticks),
+                partial(_ivy.run_on, backend, _ivy.busy_coroutine_us, n, cfg.ticks),
                 target="report",
             )  # fmt: skip
 
-    # The sync bridge, once it exists.
+
+@_group("sync bridge")
+def _sync_bridge(s: _Setup) -> Iterator[Row]:
+    """The sync bridge, once it exists."""
     try:
         from .bench_sync_bridge import measure as sync_measure
     except ImportError:  # pragma: no cover - the bridge is not in this tree
-        pass
-    else:
-        for commands in (10, 100) if not cfg.smoke else (10,):
-            cost = sync_measure(commands, ticks * 5, rounds)
-            yield Row(
-                group="sync bridge",
-                name=f"SyncScheduler.tick() vs await tick(), {commands} commands",
-                backend="asyncio",
-                value=cost.sync_tick * 1e6,
-                unit="µs/tick",
-                peer="await sched.tick()",
-                peer_value=cost.async_tick * 1e6,
-                target="report the ratio",
-            )
-
-    # RobotPy interop: a commands2 command wrapped by from_commands2, ticked the way IvyRobot
-    # ticks it, against the same command in commands2's own scheduler.
-    if c2:
-        from .bench_robotpy import measure as robotpy_measure
-
-        for commands in (1, 10) if not cfg.smoke else (1,):
-            wrap = robotpy_measure(commands, ticks * 5, rounds)
-            yield Row(
-                group="robotpy interop",
-                name=f"from_commands2: {commands} wrapped, SyncScheduler.tick()",
-                backend="asyncio",
-                value=wrap.ivy_us,
-                unit="µs/tick",
-                peer="commands2 run()",
-                peer_value=wrap.commands2_us,
-                target="report the ratio",
-                note=f"the same under await sched.tick(): {wrap.ivy_async_us:.2f} µs",
-            )
+        return
+    for commands in (10, 100) if not s.cfg.smoke else (10,):
+        cost = sync_measure(commands, s.cfg.ticks * 5, s.cfg.rounds)
+        yield Row(
+            group="sync bridge",
+            name=f"SyncScheduler.tick() vs await tick(), {commands} commands",
+            backend="asyncio",
+            value=cost.sync_tick * 1e6,
+            unit="µs/tick",
+            peer="await sched.tick()",
+            peer_value=cost.async_tick * 1e6,
+            target="report the ratio",
+        )
 
 
-def run_suite(cfg: Config, progress: Callable[[str], None] | None = None) -> list[Row]:
-    """Measure every row; ``progress`` is told about each as it is done.
+@_group("robotpy interop")
+def _robotpy(s: _Setup) -> Iterator[Row]:
+    """RobotPy interop: a commands2 command wrapped by from_commands2, ticked the way IvyRobot
+    ticks it, against the same command in commands2's own scheduler."""
+    if not s.commands2:
+        return
+    from .bench_robotpy import measure as robotpy_measure
+
+    for commands in (1, 10) if not s.cfg.smoke else (1,):
+        wrap = robotpy_measure(commands, s.cfg.ticks * 5, s.cfg.rounds)
+        yield Row(
+            group="robotpy interop",
+            name=f"from_commands2: {commands} wrapped, SyncScheduler.tick()",
+            backend="asyncio",
+            value=wrap.ivy_us,
+            unit="µs/tick",
+            peer="commands2 run()",
+            peer_value=wrap.commands2_us,
+            target="report the ratio",
+            note=f"the same under await sched.tick(): {wrap.ivy_async_us:.2f} µs",
+        )
+
+
+def select_groups(spec: str | None) -> list[str]:
+    """The groups named by ``spec`` (``--only``): comma-separated, each a group's name or the
+    start of one, case-insensitive (``busy`` is both busy groups); ``None`` selects every group.
+    Raises ``ValueError`` naming the groups when a part matches none."""
+    if spec is None:
+        return list(GROUPS)
+    chosen: list[str] = []
+    for part in (p.strip().lower() for p in spec.split(",")):
+        if not part:
+            continue
+        exact = [g for g in GROUPS if g.lower() == part]
+        matches = exact or [g for g in GROUPS if g.lower().startswith(part)]
+        if not matches:
+            raise ValueError(f"no benchmark group {part!r}; the groups: {', '.join(GROUPS)}")
+        chosen += [g for g in matches if g not in chosen]
+    return [g for g in GROUPS if g in chosen]  # table order
+
+
+def _rows(cfg: Config, groups: list[str]) -> Iterator[Row]:
+    setup = _Setup(cfg, _ivy.available_backends(), _commands2_available())
+    for name in groups:
+        yield from GROUPS[name](setup)
+
+
+def run_suite(
+    cfg: Config,
+    progress: Callable[[str], None] | None = None,
+    groups: list[str] | None = None,
+) -> list[Row]:
+    """Measure every row of ``groups`` (default: every group, see :func:`select_groups`);
+    ``progress`` is told about each as it is done.
 
     A smoke run judges no target: its sizes are too small to mean anything.
     """
     rows: list[Row] = []
-    for row in _rows(cfg):
+    for row in _rows(cfg, list(GROUPS) if groups is None else groups):
         if cfg.smoke:
             row.limit = None
         rows.append(row)
@@ -490,6 +612,18 @@ def header() -> str:
     )
 
 
+def _cpu_model() -> str:
+    """The processor's model name, where the system says it (Linux), else ``""``."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            for line in info:
+                if line.lower().startswith("model name"):
+                    return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return ""
+
+
 def environment() -> dict[str, str]:
     import platform
 
@@ -497,6 +631,8 @@ def environment() -> dict[str, str]:
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "machine": platform.machine(),
+        "cpu": _cpu_model() or platform.processor() or platform.machine(),
+        "cores": str(os.cpu_count() or "?"),
         "when": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "ivy_async": ivy_async.__version__,
     }

@@ -2,6 +2,7 @@
 
     python -m benchmarks.plot [benchmarks/results/latest.json] [docs/img/benchmarks.png]
     python -m benchmarks.plot --markdown [benchmarks/results/latest.json]
+    python -m benchmarks.plot --docs [benchmarks/results/latest.json]   # into docs/benchmarks.md
 
 Drawing needs matplotlib (the ``bench`` and ``plot`` extras).
 """
@@ -13,7 +14,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["markdown", "plot"]
+__all__ = ["environment_line", "markdown", "plot", "update_docs"]
+
+TABLE_MARK = "<!-- the table: python -m benchmarks.plot --markdown -->"
 
 _STYLE = {
     "ivy_async asyncio": ("tab:blue", "-", "o"),
@@ -93,12 +96,59 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def environment_line(report: dict[str, Any]) -> str:
+    """The sentence above the table: the machine, the versions, the clock and the run's size."""
+    env = report.get("environment", {})
+    cfg = report.get("config", {})
+    versions = ", ".join(
+        f"{name} {env[key]}"
+        for key, name in (
+            ("python", "Python"),
+            ("anyio", "anyio"),
+            ("trio", "trio"),
+            ("uvloop", "uvloop"),
+            ("commands2", "robotpy-commands-v2"),
+        )
+        if key in env
+    )
+    return (
+        f"Measured on {env.get('cpu', env.get('machine', '?'))} ({env.get('cores', '?')} cores,"
+        f" {env.get('platform', '?')}), on {env.get('when', '?')}; {versions};"
+        f" clock: {env.get('clock', '?')}; medians over {cfg.get('rounds', '?')} rounds of"
+        f" {cfg.get('ticks', '?')} ticks; the whole run took {report.get('seconds', 0):.0f} s."
+        " Times are µs unless the unit says otherwise."
+    )
+
+
+def update_docs(report: dict[str, Any], page: Path) -> None:
+    """Replace the table of ``page`` (the environment line and the table after
+    :data:`TABLE_MARK`, up to the end of its ``<div>``) with the report's."""
+    text = page.read_text(encoding="utf-8")
+    head, mark, rest = text.partition(TABLE_MARK)
+    if not mark:
+        raise ValueError(f"{page} has no {TABLE_MARK!r} line")
+    end = rest.find("</div>")
+    if end < 0:
+        raise ValueError(f"{page}: the table's </div> is missing")
+    block = (
+        f'\n{environment_line(report)}\n\n<div class="compact-table" markdown>\n\n'
+        f"{markdown(report)}\n\n"
+    )
+    page.write_text(head + mark + block + rest[end:], encoding="utf-8")
+
+
 def main(argv: list[str]) -> None:
-    if argv and argv[0] == "--markdown":
+    if argv and argv[0] in ("--markdown", "--docs"):
         source = (
             Path(argv[1]) if len(argv) > 1 else Path(__file__).parent / "results" / "latest.json"
         )
-        print(markdown(json.loads(source.read_text())))
+        report = json.loads(source.read_text())
+        if argv[0] == "--docs":
+            page = Path(__file__).resolve().parent.parent / "docs" / "benchmarks.md"
+            update_docs(report, page)
+            print(f"wrote the table into {page}")
+            return
+        print(markdown(report))
         return
     source = Path(argv[0]) if argv else Path(__file__).parent / "results" / "latest.json"
     out = Path(argv[1]) if len(argv) > 1 else Path("docs/img/benchmarks.png")

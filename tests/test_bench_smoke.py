@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from benchmarks.__main__ import main
+from benchmarks._suite import GROUPS, select_groups
 
 
 def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
@@ -20,3 +23,59 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     differences = ("periodic loop", "stall watchdog")
     assert all(row["value"] > 0 for row in report["rows"] if row["group"] not in differences)
     assert all(row["met"] is None for row in report["rows"])  # a smoke run judges nothing
+    # Every handover, coroutine and built, and the memory of coroutine and built runs.
+    names = {row["name"] for row in report["rows"] if row["group"] == "handover"}
+    assert {"coroutine → coroutine: schedule → first line"} <= names
+    assert {"built → built: schedule → first line"} <= names
+    memory = [row["name"] for row in report["rows"] if row["group"] == "memory"]
+    assert sum("coroutine" in name for name in memory) == 3
+    assert sum("built" in name for name in memory) == 2
+    # Every row with a target says it, so a full run judges each one.
+    targeted = [row for row in report["rows"] if row["target"]]
+    assert any("commands2" in row["target"] for row in targeted)
+
+
+def test_only_runs_the_groups_named(tmp_path: Path) -> None:
+    out = tmp_path / "some.json"
+    assert main(["--smoke", "--only", "memory,HANDOVER", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert {row["group"] for row in report["rows"]} == {"handover", "memory"}
+    assert report["config"]["groups"] == ["handover", "memory"]
+
+
+def test_only_selects_by_name_or_start() -> None:
+    assert select_groups(None) == list(GROUPS)
+    assert select_groups("busy") == ["busy coroutine", "busy built/utility"]
+    assert select_groups("memory, busy coroutine") == ["busy coroutine", "memory"]
+    with pytest.raises(ValueError, match="the groups: busy coroutine"):
+        select_groups("nothing")
+
+
+def test_only_rejects_an_unknown_group(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["--smoke", "--only", "nothing"])
+    assert "no benchmark group 'nothing'" in capsys.readouterr().err
+
+
+def test_the_docs_table_is_replaced_from_a_report(tmp_path: Path) -> None:
+    from benchmarks.plot import TABLE_MARK, update_docs
+
+    page = tmp_path / "benchmarks.md"
+    page.write_text(f"# B\n\n{TABLE_MARK}\nold line\n\n| old |\n\n</div>\n\n![plot](x.png)\n")
+    report = {
+        "config": {"rounds": 5, "ticks": 200},
+        "environment": {"cpu": "A CPU", "cores": "2", "python": "3.11.7", "anyio": "4.16.0"},
+        "seconds": 100.0,
+        "rows": [
+            {"group": "g", "name": "n", "backend": "asyncio", "value": 1.0, "unit": "µs",
+             "peer": "", "peer_value": None, "ratio": None, "target": "", "met": None,
+             "note": ""},
+        ],
+    }  # fmt: skip
+    update_docs(report, page)
+    text = page.read_text()
+    assert "old" not in text
+    assert "Measured on A CPU (2 cores" in text
+    assert "Python 3.11.7, anyio 4.16.0" in text
+    assert "| g | n | asyncio | 1.00 µs |" in text
+    assert text.endswith("</div>\n\n![plot](x.png)\n")

@@ -574,7 +574,8 @@ async def memory_per_parked_run(kind: str, n: int) -> float:
     async def sleeper(ctx: Context) -> None:
         await ctx.sleep(1e9)
 
-    async with Scheduler(period=None, clock=VirtualClock()) as sched:
+    # No stall watchdog: tracemalloc slows the loop enough for it to report the settles.
+    async with Scheduler(period=None, clock=VirtualClock(), stall_threshold=None) as sched:
         # Warm up every code path once so caches and free lists are not counted.
         for warm_cmd in (
             Command(ticking, name="warm"),

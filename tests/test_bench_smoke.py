@@ -11,6 +11,9 @@ from benchmarks.__main__ import main
 from benchmarks._suite import GROUPS, select_groups
 
 
+# Every row on three backends: seconds alone, but a shared 2-core machine under load (a suite on
+# both cores beside it) has taken it past the default minute.
+@pytest.mark.timeout(300)
 def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "latest.json"
     assert main(["--smoke", "--out", str(out)]) == 0

@@ -228,12 +228,7 @@ class Command:
         priority: int = 0,
     ) -> Command:
         """Internal constructor for utilities and compositions that run as step programs."""
-        cmd = _new(cls)
-        cmd._name = name
-        cmd._program_factory = factory
-        cmd._requires = requires
-        cmd._priority = priority
-        return cmd
+        return _internal(cls, name, requires, priority, program_factory=factory)
 
     @classmethod
     def _from_body(
@@ -245,12 +240,7 @@ class Command:
         priority: int = 0,
     ) -> Command:
         """Internal constructor for compositions that run as a coroutine body."""
-        cmd = _new(cls)
-        cmd._name = name
-        cmd._body = body
-        cmd._requires = requires
-        cmd._priority = priority
-        return cmd
+        return _internal(cls, name, requires, priority, body=body)
 
     # -- the description ------------------------------------------------------------------------
 
@@ -485,35 +475,11 @@ class Command:
 
     def _activate(self, run: Run) -> Activation:
         """Fresh per-run state: the only place a run's executable parts are made."""
-        activation = self._make_activation(run)
+        activation = _make_activation(self, run)
         activation.command = self
         if self._finally:
             activation.on_end = _then_finally(activation.on_end, self._finally)
         return activation
-
-    def _make_activation(self, run: Run) -> Activation:
-        kind = _class_api_kind(type(self))
-        if kind is None:
-            return Activation(
-                body=self._body,
-                program=self._program_factory(run) if self._program_factory else None,
-                on_end=self._on_end,
-                on_resume=self._on_resume,
-            )
-        instance = copy.copy(self)
-        cls = type(self)
-        on_end = self._on_end if self._on_end is not None else _method(instance, cls, "end")
-        on_resume = (
-            self._on_resume if self._on_resume is not None else _method(instance, cls, "resume")
-        )
-        if kind == "run":
-            return Activation(body=instance.run, on_end=on_end, on_resume=on_resume)  # type: ignore[attr-defined]
-        program = _BuiltProgram(
-            _method(instance, cls, "start"),
-            _method(instance, cls, "execute"),
-            _method(instance, cls, "done"),
-        )
-        return Activation(program=program, on_end=on_end, on_resume=on_resume)
 
 
 _DEFAULTS: dict[str, object] = {
@@ -588,6 +554,50 @@ async def _await_in_turn(
             error = error or exc
     if error is not None:
         raise error
+
+
+def _make_activation(cmd: Command, run: Run) -> Activation:
+    """The activation of a run: of its body or program, or of a fresh copy of a class-API
+    command (each run gets its own instance)."""
+    kind = _class_api_kind(type(cmd))
+    if kind is None:
+        return Activation(
+            body=cmd._body,
+            program=cmd._program_factory(run) if cmd._program_factory else None,
+            on_end=cmd._on_end,
+            on_resume=cmd._on_resume,
+        )
+    instance = copy.copy(cmd)
+    cls = type(cmd)
+    on_end = cmd._on_end if cmd._on_end is not None else _method(instance, cls, "end")
+    on_resume = cmd._on_resume if cmd._on_resume is not None else _method(instance, cls, "resume")
+    if kind == "run":
+        return Activation(body=instance.run, on_end=on_end, on_resume=on_resume)  # type: ignore[attr-defined]
+    program = _BuiltProgram(
+        _method(instance, cls, "start"),
+        _method(instance, cls, "execute"),
+        _method(instance, cls, "done"),
+    )
+    return Activation(program=program, on_end=on_end, on_resume=on_resume)
+
+
+def _internal(
+    cls: type[Command],
+    name: str,
+    requires: frozenset[Hashable],
+    priority: int,
+    *,
+    body: Body | None = None,
+    program_factory: Callable[[Run], StepProgram] | None = None,
+) -> Command:
+    """A command made by the package itself (a composition or utility), already checked."""
+    cmd = _new(cls)
+    cmd._name = name
+    cmd._body = body
+    cmd._program_factory = program_factory
+    cmd._requires = requires
+    cmd._priority = priority
+    return cmd
 
 
 def _new(cls: type[C]) -> C:

@@ -204,7 +204,12 @@ class Commands:
 
 
 def build_commands(robot: Robot, pad: Gamepad) -> Commands:
-    drivetrain, arm, shooter, camera = robot.drivetrain, robot.arm, robot.shooter, robot.camera
+    """The drivetrain's commands and the arm's and shooter's, together."""
+    return Commands(**_drivetrain_commands(robot, pad), **_arm_and_shooter_commands(robot))
+
+
+def _drivetrain_commands(robot: Robot, pad: Gamepad) -> dict[str, Command]:
+    drivetrain, camera = robot.drivetrain, robot.camera
 
     async def driver_control(ctx: Context) -> None:
         while True:
@@ -226,6 +231,34 @@ def build_commands(robot: Robot, pad: Gamepad) -> Commands:
             drivetrain.drive(0.0, error / 60.0)
             await ctx.tick()
 
+    def stop_drive(condition: EndCondition) -> None:
+        drivetrain.stop()
+
+    return {
+        "driver_control": Command(
+            driver_control,
+            name="driver control",
+            requires=(drivetrain,),
+            priority=0,
+            interrupted=InterruptedBehavior.SUSPEND,
+            on_end=stop_drive,
+        ),
+        "auto_align": Command(
+            auto_align, name="auto-align", requires=(drivetrain,), priority=2, on_end=stop_drive
+        ),
+        "vision_align": Command(
+            vision_align,
+            name="vision align",
+            requires=(drivetrain,),
+            priority=2,
+            on_end=stop_drive,
+        ),
+    }
+
+
+def _arm_and_shooter_commands(robot: Robot) -> dict[str, Command]:
+    arm, shooter = robot.arm, robot.shooter
+
     def arm_to(target: float) -> Callable[[Context], Any]:
         async def move(ctx: Context) -> None:
             while not arm.move_toward(target):
@@ -241,9 +274,6 @@ def build_commands(robot: Robot, pad: Gamepad) -> Commands:
         await ctx.sleep(0.2)  # the feeder pushes the note through the flywheel
         shooter.notes += 1
 
-    def stop_drive(condition: EndCondition) -> None:
-        drivetrain.stop()
-
     def hold_arm(condition: EndCondition) -> None:
         arm.power = 0.0
 
@@ -251,34 +281,16 @@ def build_commands(robot: Robot, pad: Gamepad) -> Commands:
         shooter.target_rpm = 0.0
         arm.power = 0.0
 
-    return Commands(
-        driver_control=Command(
-            driver_control,
-            name="driver control",
-            requires=(drivetrain,),
-            priority=0,
-            interrupted=InterruptedBehavior.SUSPEND,
-            on_end=stop_drive,
-        ),
-        auto_align=Command(
-            auto_align, name="auto-align", requires=(drivetrain,), priority=2, on_end=stop_drive
-        ),
-        vision_align=Command(
-            vision_align,
-            name="vision align",
-            requires=(drivetrain,),
-            priority=2,
-            on_end=stop_drive,
-        ),
-        raise_arm=Command(
+    return {
+        "raise_arm": Command(
             arm_to(100.0), name="raise arm", requires=(arm,), priority=1, on_end=hold_arm
         ),
-        lower_arm=Command(
+        "lower_arm": Command(
             arm_to(0.0), name="lower arm", requires=(arm,), priority=1, on_end=hold_arm
         ),
         # A composition: spin up and aim at once, then feed. It needs the arm and the shooter
         # (its children's), and waits in line rather than interrupt whoever moves the arm.
-        shoot=sequential(
+        "shoot": sequential(
             parallel(
                 Command(spin_up, name="spin up", requires=(shooter,), priority=1),
                 Command(arm_to(45.0), name="aim arm", requires=(arm,), priority=1, on_end=hold_arm),
@@ -288,8 +300,8 @@ def build_commands(robot: Robot, pad: Gamepad) -> Commands:
         .named("shoot")
         .set_conflict_behavior(ConflictBehavior.QUEUE)
         .set_end(stop_shooter),
-        stow_arm=Command(arm_to(0.0), name="stow arm", requires=(arm,), on_end=hold_arm),
-    )
+        "stow_arm": Command(arm_to(0.0), name="stow arm", requires=(arm,), on_end=hold_arm),
+    }
 
 
 # -- the match script --------------------------------------------------------------------------

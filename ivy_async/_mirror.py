@@ -26,8 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Hashable
-from types import TracebackType
-from typing import TYPE_CHECKING, Literal, TypeVar
+from typing import TYPE_CHECKING, Literal
 
 import anyio
 
@@ -48,6 +47,7 @@ from ._events import (
     TickOverrun,
     requirement_label,
 )
+from ._protocols import ClosedOnExit
 from ._scheduler import Scheduler
 from .sync import SyncScheduler
 
@@ -59,7 +59,6 @@ __all__ = ("Kind", "Mirror", "Sink", "Value", "check_rate", "check_table", "sche
 
 Kind = Literal["string", "string[]", "int", "int[]", "double"]
 Value = str | int | float | list[str] | list[int]
-_M = TypeVar("_M", bound="Mirror")
 
 # Every event kind except Tick: one console line per tick would drown the rest.
 _EVENT_KINDS: tuple[type[Event], ...] = (
@@ -103,7 +102,7 @@ class Sink:
         raise NotImplementedError
 
 
-class Mirror:
+class Mirror(ClosedOnExit):
     """Keeps a sink in step with a scheduler; the common part of both handles.
 
     It remembers the last value written under every key, so an update writes only what changed
@@ -191,17 +190,6 @@ class Mirror:
                 self._publish(now)
         finally:
             self._sink.close(now)
-
-    def __enter__(self: _M) -> _M:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- updating ----------------------------------------------------------------------------
 

@@ -2,8 +2,8 @@
 
 A protocol here names an optional capability that several classes have, so the code that uses
 it states what it expects instead of probing with ``getattr``; `ClosedOnExit` is the one
-``with`` block that several recorders and publishers share. It imports nothing of the package
-at run time.
+``with`` block that the recorders, the publishers and the sync scheduler share. It imports
+nothing of the package at run time.
 """
 
 from __future__ import annotations
@@ -42,7 +42,10 @@ class Named(Protocol):
 
 
 class ClosedOnExit:
-    """A base for objects that can be a ``with`` block: leaving it calls ``close()``."""
+    """A base for objects that can be a ``with`` block: leaving it calls ``close()``.
+
+    A subclass that treats an exception leaving the block apart overrides ``_close_on_exit``.
+    """
 
     __slots__ = ()
 
@@ -59,4 +62,8 @@ class ClosedOnExit:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        self._close_on_exit(exc)
+
+    def _close_on_exit(self, exc: BaseException | None) -> None:
+        """Leaving the ``with`` block (``exc``: the exception leaving it, if any): ``close()``."""
         self.close()

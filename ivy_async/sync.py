@@ -47,11 +47,12 @@ import logging
 import signal
 import threading
 from collections.abc import Callable, Coroutine, Hashable
-from types import FrameType, TracebackType
+from types import FrameType
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 from ._current import closed, in_async_code, opened, sync_var
 from ._errors import IvyError, SchedulerNotRunningError
+from ._protocols import ClosedOnExit
 from ._scheduler import Scheduler
 from ._sigint import in_command_code as _in_command_code
 
@@ -71,7 +72,7 @@ T = TypeVar("T")
 logger = logging.getLogger("ivy_async")
 
 
-class SyncScheduler:
+class SyncScheduler(ClosedOnExit):
     """A manually ticked scheduler driven by plain calls; command bodies are still async.
 
     It opens at construction and must be closed (``close()``, or use it as a context manager):
@@ -349,22 +350,14 @@ class SyncScheduler:
             except ValueError:  # closed in another context than it was opened in
                 sync_var.set(None)
 
-    def __enter__(self) -> SyncScheduler:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def _close_on_exit(self, exc: BaseException | None) -> None:
         if exc is None:
             self.close()
             return
         try:
             self.close()
         except Exception:  # the exception already on its way out is the one to see
-            logger.exception("SyncScheduler.close() failed while %s propagated", exc_type)
+            logger.exception("SyncScheduler.close() failed while %s propagated", type(exc))
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"

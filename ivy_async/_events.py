@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     from ._run import Run
 
 __all__ = [
+    "EVENT_KINDS",
     "Ended",
     "Event",
     "EventBus",
@@ -279,6 +280,24 @@ class Stalled(Event):
             f"{who} stalled: held the event loop for {self.held * 1e3:.0f} ms at {self.where} "
             f"in {self.function}(){via}{tail}"
         )
+
+
+EVENT_KINDS: tuple[type[Event], ...] = (
+    Scheduled,
+    Started,
+    Rejected,
+    Queued,
+    Suspended,
+    Resumed,
+    Ended,
+    Failed,
+    HookFailed,
+    TickOverrun,
+    Stalled,
+    Tick,
+    ClockStep,
+)
+"""Every kind of event the scheduler emits."""
 
 
 def _shared(run: Run | None, by: Run) -> str:

@@ -32,21 +32,7 @@ import anyio
 
 from ._current import in_async_code
 from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
-from ._events import (
-    Ended,
-    Event,
-    Failed,
-    HookFailed,
-    Queued,
-    Rejected,
-    Resumed,
-    Scheduled,
-    Stalled,
-    Started,
-    Suspended,
-    TickOverrun,
-    requirement_label,
-)
+from ._events import EVENT_KINDS, ClockStep, Event, Tick, requirement_label
 from ._protocols import ClosedOnExit
 from ._scheduler import Scheduler
 from .sync import SyncScheduler
@@ -60,20 +46,8 @@ __all__ = ("Kind", "Mirror", "Sink", "Value", "check_rate", "check_table", "sche
 Kind = Literal["string", "string[]", "int", "int[]", "double"]
 Value = str | int | float | list[str] | list[int]
 
-# Every event kind except Tick: one console line per tick would drown the rest.
-_EVENT_KINDS: tuple[type[Event], ...] = (
-    Scheduled,
-    Started,
-    Rejected,
-    Queued,
-    Suspended,
-    Resumed,
-    Ended,
-    Failed,
-    HookFailed,
-    TickOverrun,
-    Stalled,
-)
+# An event line for every kind but Tick (one line per tick would drown the rest) and ClockStep.
+_EVENT_KINDS = tuple(kind for kind in EVENT_KINDS if kind is not Tick and kind is not ClockStep)
 logger = logging.getLogger("ivy_async")
 _EARLY = 1e-6  # a tick at 0.0999999 s is the 0.1 s update (virtual clocks add up periods)
 

@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     from ._context import Context
     from ._run import Run
 
-__all__ = ["Activation", "Body", "Command", "Step", "StepProgram", "command"]
+__all__ = ["Activation", "Body", "Command", "PlainProgram", "Step", "StepProgram", "command"]
 
 Body = Callable[["Context"], Coroutine[Any, Any, None]]
 EndHook = Callable[[EndCondition], Awaitable[None] | None]
@@ -101,7 +101,22 @@ class Activation:
         traces nest children by it)."""
 
 
-class _BuiltProgram:
+class PlainProgram:
+    """The part of a step program that has nothing to do when suspended, resumed or stopped."""
+
+    __slots__ = ()
+
+    def suspend(self) -> None:
+        pass
+
+    def resume(self) -> None:
+        pass
+
+    def stop(self, condition: EndCondition) -> None:
+        pass
+
+
+class _BuiltProgram(PlainProgram):
     """Ivy's lifecycle: ``start()`` first, then ``execute()`` and ``done()`` at each tick."""
 
     __slots__ = ("_done", "_execute", "_start")
@@ -125,15 +140,6 @@ class _BuiltProgram:
         if self._execute is not None:
             self._execute()
         return self._done is not None and bool(self._done())
-
-    def suspend(self) -> None:
-        pass
-
-    def resume(self) -> None:
-        pass
-
-    def stop(self, condition: EndCondition) -> None:
-        pass
 
 
 class Command:

@@ -16,7 +16,7 @@ import math
 from collections.abc import Callable, Hashable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
-from ._command import Command, Step, StepProgram, check_command
+from ._command import Command, PlainProgram, Step, StepProgram, check_command
 from ._compose import race, sequence_of
 from ._enums import EndCondition
 from ._errors import IvyTypeError, RequirementError
@@ -64,22 +64,13 @@ def _named(kind: str, fn: object) -> str:
     return f"{kind}({label})" if label else kind
 
 
-class _Program:
+class _Program(PlainProgram):
     """The parts of a step program the simple utilities do not need."""
 
     __slots__ = ()
 
     def step(self) -> Step:
         return True
-
-    def suspend(self) -> None:
-        pass
-
-    def resume(self) -> None:
-        pass
-
-    def stop(self, condition: EndCondition) -> None:
-        pass
 
 
 class _Instant(_Program):

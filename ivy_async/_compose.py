@@ -31,7 +31,7 @@ import itertools
 from collections.abc import Callable, Hashable, Iterable
 from typing import TYPE_CHECKING
 
-from ._command import Command, StepProgram, check_command
+from ._command import Body, Command, StepProgram, check_command
 from ._concurrent import run_group
 from ._context import run_inline
 from ._enums import GroupKind
@@ -102,13 +102,9 @@ def sequence_of(
     maximum). The base of ``sequential``, ``repeat``, ``loop``, ``conditional``, ``branch`` and
     ``match``.
     """
-    requires, priority = _union(options), _top(options)
-    if all(is_step(option) for option in options):
 
-        def program(run: Run) -> StepProgram:
-            return SequenceProgram(run, choose, loop)
-
-        return Command._from_program(program, name=name, requires=requires, priority=priority)
+    def program(run: Run) -> StepProgram:
+        return SequenceProgram(run, choose, loop)
 
     async def body(ctx: Context) -> None:
         run = ctx._run
@@ -119,21 +115,30 @@ def sequence_of(
             if loop:
                 await ctx.tick()
 
-    return Command._from_body(body, name=name, requires=requires, priority=priority)
+    return _composed(name, options, program, body)
 
 
 def _group(kind: GroupKind, children: tuple[Command, ...], name: str) -> Command:
-    requires, priority = _union(children), _top(children)
-    if all(is_step(child) for child in children):
-
-        def program(run: Run) -> StepProgram:
-            return GroupProgram(run, kind, children)
-
-        return Command._from_program(program, name=name, requires=requires, priority=priority)
+    def program(run: Run) -> StepProgram:
+        return GroupProgram(run, kind, children)
 
     async def body(ctx: Context) -> None:
         await run_group(ctx, kind, children)
 
+    return _composed(name, children, program, body)
+
+
+def _composed(
+    name: str,
+    children: tuple[Command, ...],
+    program: Callable[[Run], StepProgram],
+    body: Body,
+) -> Command:
+    """A step program when every child is one (it runs inside the tick), else a coroutine body;
+    requirements are the children's union, priority their maximum."""
+    requires, priority = _union(children), _top(children)
+    if all(is_step(child) for child in children):
+        return Command._from_program(program, name=name, requires=requires, priority=priority)
     return Command._from_body(body, name=name, requires=requires, priority=priority)
 
 

@@ -67,6 +67,16 @@ __all__ = ("NTPublisher", "WpilogWriter", "log_to_wpilog", "publish")
 # -- NetworkTables -------------------------------------------------------------------------------
 
 
+# The topic of each kind of value (an instance's getStringTopic, getIntegerTopic...).
+_TOPIC_OF: dict[Kind, Callable[[ntcore.NetworkTableInstance, str], Any]] = {
+    "string": ntcore.NetworkTableInstance.getStringTopic,
+    "string[]": ntcore.NetworkTableInstance.getStringArrayTopic,
+    "int": ntcore.NetworkTableInstance.getIntegerTopic,
+    "int[]": ntcore.NetworkTableInstance.getIntegerArrayTopic,
+    "double": ntcore.NetworkTableInstance.getDoubleTopic,
+}
+
+
 class _NTSink(Sink):
     def __init__(
         self, instance: ntcore.NetworkTableInstance, table: str, owned: Path | None
@@ -100,21 +110,8 @@ class _NTSink(Sink):
         found[0](value)
 
     def _publisher(self, name: str, kind: Kind) -> tuple[Callable[[Any], None], Callable[[], None]]:
-        inst = self._inst
-        if kind == "string":
-            s = inst.getStringTopic(name).publish()
-            return s.set, s.close
-        if kind == "string[]":
-            sa = inst.getStringArrayTopic(name).publish()
-            return sa.set, sa.close
-        if kind == "int":
-            i = inst.getIntegerTopic(name).publish()
-            return i.set, i.close
-        if kind == "int[]":
-            ia = inst.getIntegerArrayTopic(name).publish()
-            return ia.set, ia.close
-        d = inst.getDoubleTopic(name).publish()
-        return d.set, d.close
+        publisher = _TOPIC_OF[kind](self._inst, name).publish()
+        return publisher.set, publisher.close
 
     def drop(self, key: str, time: float) -> None:
         found = self._pubs.pop(key, None)

@@ -137,36 +137,25 @@ class SequenceProgram:
 
     def start(self) -> Step:
         self._children = iter(self._choose())
-        return self._advance()
+        return self.step()
 
     def step(self) -> Step:
         active = self._active
-        if active is None:  # a start deferred by a suspension, or the next turn of a loop
-            return self._advance()
-        assert active.program is not None
-        try:
-            result = active.program.step()
-        except BaseException:
-            self._close(EndCondition.ERROR)
-            raise
-        if result is not True:
-            return result
-        self._close(EndCondition.NATURALLY)
-        return False if self._loop else self._advance()
-
-    def _advance(self) -> Step:
-        run = self._run
         while True:
-            child, self._next = self._next or next(self._children, None), None
-            if child is None:
-                return True  # even if suspended in this step: nothing is left to run
-            if _halted(run):
-                self._next = child  # it starts at the first tick after the resumption
-                return False
-            self._active = activation = _begin(run, child, self)
-            assert activation.program is not None
+            stepping = active is not None
+            if active is None:  # the start, one deferred by a suspension, or a loop's next turn
+                run = self._run
+                child, self._next = self._next or next(self._children, None), None
+                if child is None:
+                    return True  # even if suspended in this step: nothing is left to run
+                if _halted(run):
+                    self._next = child  # it starts at the first tick after the resumption
+                    return False
+                self._active = active = _begin(run, child, self)
+            program = active.program
+            assert program is not None
             try:
-                result = activation.program.start()
+                result = program.step() if stepping else program.start()
             except BaseException:
                 self._close(EndCondition.ERROR)
                 raise
@@ -175,6 +164,7 @@ class SequenceProgram:
             self._close(EndCondition.NATURALLY)
             if self._loop:
                 return False
+            active = None
 
     def _close(self, condition: EndCondition) -> None:
         active, self._active = self._active, None

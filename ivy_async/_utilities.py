@@ -73,22 +73,25 @@ class _Program(PlainProgram):
         return True
 
 
-class _Instant(_Program):
+class _Calling(_Program):
+    """The program of a utility around one plain callable."""
+
     __slots__ = ("_fn",)
 
     def __init__(self, fn: Callable[[], object]) -> None:
         self._fn = fn
+
+
+class _Instant(_Calling):
+    __slots__ = ()
 
     def start(self) -> Step:
         self._fn()
         return True
 
 
-class _Infinite(_Program):
-    __slots__ = ("_fn",)
-
-    def __init__(self, fn: Callable[[], object]) -> None:
-        self._fn = fn
+class _Infinite(_Calling):
+    __slots__ = ()
 
     def start(self) -> Step:
         return False
@@ -114,24 +117,18 @@ class _Wait(_Program):
         return True if self._run._sched.time >= self._deadline else self._deadline
 
 
-class _WaitUntil(_Program):
-    __slots__ = ("_pred",)
-
-    def __init__(self, pred: Callable[[], object]) -> None:
-        self._pred = pred
+class _WaitUntil(_Calling):
+    __slots__ = ()
 
     def start(self) -> Step:
-        return bool(self._pred())
+        return bool(self._fn())
 
     def step(self) -> Step:
-        return bool(self._pred())
+        return bool(self._fn())
 
 
-class _OnInterrupt(_Program):
-    __slots__ = ("_fn",)
-
-    def __init__(self, fn: Callable[[], object]) -> None:
-        self._fn = fn
+class _OnInterrupt(_Calling):
+    __slots__ = ()
 
     def start(self) -> Step:
         return math.inf  # forever, at no cost per tick

@@ -11,7 +11,7 @@ other's public methods through this object.
 from __future__ import annotations
 
 from collections.abc import Hashable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ._arbiter import Arbiter
 from ._enums import RunState
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     import anyio
     import anyio.abc
 
-    from ._backends import Backend
+    from ._backends import Backend, Spawn
     from ._command import Command
     from ._events import EventBus
     from ._fatal import Fatal
@@ -58,7 +58,9 @@ class Core:
         "loop_scope",
         "record",
         "sched",
+        "spawn",
         "step_active",
+        "tasks",
         "tg",
         "ticker",
         "timers",
@@ -97,6 +99,10 @@ class Core:
         self.closing = False
         """Shutting down (or stopping everything): nothing starts or resumes."""
         self.tg: anyio.abc.TaskGroup | None = None
+        self.spawn: Spawn | None = None
+        """Starts a body's task (the backend's `Backend.spawner`, made on entry)."""
+        self.tasks: set[Any] = set()
+        """Body tasks the backend started outside the task group, till they are done."""
         self.loop_scope: anyio.CancelScope | None = None
         """The periodic loop's scope (None when ticked by hand)."""
         self.cancelled_exc: type[BaseException] = BaseException

@@ -60,12 +60,6 @@ class Lifecycle:
         """Keep command failures (``failures``) for the next host call to raise."""
         self.failures: list[BaseException] = []
 
-    @property
-    def _tg(self) -> anyio.abc.TaskGroup:
-        tg = self._core.tg
-        assert tg is not None
-        return tg
-
     # -- jobs ------------------------------------------------------------------------------------
 
     def enqueue(self, job: Job, *args: Any) -> None:
@@ -348,11 +342,9 @@ class Lifecycle:
             core.ledger.owe_slice(strand)  # the start segment
             run._rec.strands.append(strand)
             run._rec.task_spawned = True
-            backend = core.backend
-            assert backend is not None
-            backend.spawn(
-                self._tg, self._body_task, run, strand, name=f"ivy_async: {run.command.name}"
-            )
+            spawn = core.spawn
+            assert spawn is not None
+            spawn(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
             return
         self._start_program(run)
 

@@ -176,6 +176,7 @@ class Scheduler:
         core.backend = backend = current_backend()
         core.gate = self._gate = backend.tick_gate()
         core.timers = self._timers = backend.timers()
+        core.spawn = backend.spawner(core)
         self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)
@@ -208,6 +209,8 @@ class Scheduler:
                 self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
+            if core.backend is not None:
+                await core.backend.join(core)  # body tasks outside the task group
             core.tg.cancel_scope.cancel()
             try:
                 await core.tg.__aexit__(None, None, None)

@@ -29,19 +29,23 @@ from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    import anyio.abc
-
+    from ivy_async._core import Core
     from ivy_async._park import TickGate, Timers
     from ivy_async._scheduler import Scheduler
 
 __all__ = [
     "Backend",
+    "Spawn",
     "backend_of",
     "current_backend",
     "forced",
     "portable_backend",
     "running_library",
 ]
+
+
+Spawn = Callable[..., Any]
+"""``spawn(fn, *args, name=...)``: start ``fn(*args)`` as a body's task (`Backend.spawner`)."""
 
 
 class Backend(ABC):
@@ -58,11 +62,17 @@ class Backend(ABC):
     def timers(self) -> Timers:
         """New timers for a scheduler (made inside the running event loop)."""
 
-    def spawn(
-        self, task_group: anyio.abc.TaskGroup, fn: Callable[..., Any], *args: Any, name: str
-    ) -> None:
-        """Start ``fn(*args)`` as a task of ``task_group`` (a body's task)."""
-        task_group.start_soon(fn, *args, name=name)
+    def spawner(self, core: Core) -> Spawn:
+        """How ``core``'s scheduler starts a body's task: ``spawn(fn, *args, name=...)``
+        starts ``fn(*args)``. Made once, on entry; here, a task of the scheduler's task group."""
+        task_group = core.tg
+        assert task_group is not None
+        return task_group.start_soon
+
+    async def join(self, core: Core) -> None:
+        """Wait for the body tasks still ending that the task group does not wait for (the
+        shutdown has ended every run; none here: the task group waits for its own)."""
+        return
 
     def guard_sigint(self) -> Callable[[], None] | None:
         """Protect the scheduler's bookkeeping from a Ctrl+C raised in it; return the undo

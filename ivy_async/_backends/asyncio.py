@@ -23,17 +23,23 @@ Invariants
 from __future__ import annotations
 
 import asyncio
+import logging
 import types
-from collections.abc import Generator
+from collections.abc import Callable, Coroutine, Generator
 from typing import TYPE_CHECKING, Any
 
-from ivy_async._backends import Backend
+import anyio
+
+from ivy_async._backends import Backend, Spawn
 from ivy_async._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
+    from ivy_async._core import Core
     from ivy_async._driver import Strand
 
 __all__ = ["AsyncioBackend", "AsyncioGate", "AsyncioTimers", "backend"]
+
+logger = logging.getLogger("ivy_async")
 
 
 def _task_cancelling() -> bool:
@@ -180,6 +186,42 @@ class AsyncioBackend(Backend):
     """asyncio (Python 3.11 and later)."""
 
     name = "asyncio"
+
+    def spawner(self, core: Core) -> Spawn:
+        """A body's task straight on the loop, without anyio's task handle (its own cancel
+        scope, event, wrapper coroutine and done callback: half a coroutine run's memory, a
+        sixth of a handover). The run's own cancel scope is what cancels it, as before: the
+        task group's scope never reached into a run's task but through it. The task is kept
+        in ``core.tasks`` until it is done; the shutdown ends every run, then `join` waits for
+        the tasks still ending, so none outlives the scheduler."""
+        create_task = asyncio.get_running_loop().create_task
+        tasks = core.tasks
+        abort = core.fatal.abort
+
+        def done(task: asyncio.Task[None]) -> None:
+            tasks.discard(task)
+            if task.cancelled():
+                return
+            exc = task.exception()
+            if exc is None:
+                return
+            if isinstance(exc, Exception):  # pragma: no cover - a bug in ivy_async itself
+                logger.error("ivy_async internal error in a body task", exc_info=exc)
+            else:  # pragma: no cover - the body task hands base exceptions to Fatal itself
+                abort(exc)
+
+        def spawn(fn: Callable[..., Coroutine[Any, Any, None]], *args: Any, name: str) -> None:
+            task = create_task(fn(*args), name=name)
+            tasks.add(task)
+            task.add_done_callback(done)
+
+        return spawn
+
+    async def join(self, core: Core) -> None:
+        tasks = core.tasks
+        if tasks:
+            with anyio.CancelScope(shield=True):
+                await asyncio.wait(list(tasks))
 
     def tick_gate(self) -> AsyncioGate:
         return AsyncioGate()

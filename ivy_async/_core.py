@@ -113,6 +113,11 @@ class Core:
         self.ticker: Ticker
         self.fatal: Fatal
 
+    async def join_tasks(self) -> None:
+        """At the shutdown, every run ended: wait for the body tasks still ending (`tasks`)."""
+        if self.backend is not None:
+            await self.backend.join(self)
+
     def statistics(self) -> SchedulerStatistics:
         """Counts of now: ticks, runs, tables and owed work (``Scheduler.statistics``)."""
         running = suspended = queued = 0

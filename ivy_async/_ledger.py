@@ -136,10 +136,26 @@ class Ledger:
 
     # -- waiting for quiet -----------------------------------------------------------------------
 
-    async def quiet(self) -> bool:
-        """Wait until nothing is owed; True if it had to wait."""
+    async def quiet(self, run_jobs: Callable[[], None] | None = None) -> bool:
+        """Wait until nothing is owed; True if it had to wait.
+
+        ``run_jobs`` (the lifecycle's queued jobs, `Lifecycle.drain_jobs`) runs first, in the
+        waiting task, when something is owed. Only the host may pass it: its ``settle()``, its
+        ``tick()`` and the periodic loop, tasks that run no command's code. There it is safe:
+        the jobs are synchronous and run in their FIFO order, exactly the ones the reactor
+        would have run next, after the decisions that queued them returned (a decision still
+        never runs user code), and a job that decides queues its consequences behind the rest
+        as it would in the reactor. It saves the hop to the reactor task: a built newcomer's
+        start runs in the same turn as its victim's end. Never from a command's own task (a
+        body, an async hook): its code would then run in the middle of another run's job, and
+        a job's hook would run in the task of the code that awaited.
+        """
         if not self.owed:
             return False
+        if run_jobs is not None:
+            run_jobs()
+            if not self.owed:
+                return False
         while self.owed:
             await self.next_quiet()
         return True

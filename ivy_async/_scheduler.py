@@ -209,8 +209,7 @@ class Scheduler:
                 self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
-            if core.backend is not None:
-                await core.backend.join(core)  # body tasks outside the task group
+            await core.join_tasks()  # body tasks outside the task group
             core.tg.cancel_scope.cancel()
             try:
                 await core.tg.__aexit__(None, None, None)
@@ -403,7 +402,8 @@ class Scheduler:
         fatal.host_calls += 1
         try:
             core.lifecycle.serve_freed()
-            if not await core.ledger.quiet():
+            # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
+            if not await core.ledger.quiet(None if caller else core.lifecycle.drain_jobs):
                 await anyio.lowlevel.checkpoint()
         finally:
             fatal.host_calls -= 1

@@ -91,6 +91,7 @@ class Ticker:
         sched = core.sched
         lifecycle = core.lifecycle
         ledger = core.ledger
+        jobs = lifecycle.drain_jobs  # the host runs them itself (see Ledger.quiet)
         self.ticking = True
         tick_time = sched.time
         started = perf_counter()
@@ -98,7 +99,7 @@ class Ticker:
         try:
             self._pre_tick()
             lifecycle.serve_freed()
-            yielded = await ledger.quiet()  # start segments of runs started so far
+            yielded = await ledger.quiet(jobs)  # start segments of runs started so far
             core.in_step = True
             try:
                 now = sched.time
@@ -114,11 +115,11 @@ class Ticker:
                 finally:
                     core.record.leave(held)
                 self.step_programs(due)
-                yielded = await ledger.quiet() or yielded
+                yielded = await ledger.quiet(jobs) or yielded
             finally:
                 core.in_step = False
             lifecycle.serve_freed()
-            yielded = await ledger.quiet() or yielded
+            yielded = await ledger.quiet(jobs) or yielded
             if not yielded:
                 await anyio.lowlevel.checkpoint()
         finally:

@@ -113,6 +113,15 @@ class Core:
         self.ticker: Ticker
         self.fatal: Fatal
 
+    def take_backend(self, backend: Backend) -> Backend:
+        """On entry: the backend's gate, timers, body spawns and events from now on."""
+        self.backend = backend
+        self.gate = backend.tick_gate()
+        self.timers = backend.timers()
+        self.spawn = backend.spawner(self)
+        self.ledger.event = backend.event
+        return backend
+
     async def join_tasks(self) -> None:
         """At the shutdown, every run ended: wait for the body tasks still ending (`tasks`)."""
         if self.backend is not None:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Awaitable, Callable, Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import anyio
 
@@ -34,7 +34,18 @@ if TYPE_CHECKING:
 
     from ._driver import Strand
 
-__all__ = ["Ledger", "LedgerStatistics"]
+__all__ = ["Event", "Ledger", "LedgerStatistics"]
+
+
+class Event(Protocol):
+    """A one-shot event of the scheduler's own (``anyio.Event`` is one; the backend makes them,
+    `ivy_async._backends.Backend.event`)."""
+
+    def set(self) -> None:
+        """Wake the waiter."""
+
+    def wait(self) -> Awaitable[Any]:
+        """What the waiter awaits."""
 
 
 class LedgerStatistics(NamedTuple):
@@ -51,14 +62,16 @@ class LedgerStatistics(NamedTuple):
 class Ledger:
     """The count of owed work, its quiet waiters, and the only code that changes either."""
 
-    __slots__ = ("_settlers", "_waiters", "on_quiet", "owed")
+    __slots__ = ("_settlers", "_waiters", "event", "on_quiet", "owed")
 
     def __init__(self) -> None:
         self.owed = 0
         """The work owed now (read it anywhere; only this class changes it)."""
         self.on_quiet: Callable[[], None] | None = None
         """Called each time the count reaches zero, after the waiters woke (None: nothing)."""
-        self._waiters: list[anyio.Event] = []
+        self.event: Callable[[], Event] = anyio.Event
+        """Makes the quiet waiters' events (the backend's, from the scheduler's entry on)."""
+        self._waiters: list[Event] = []
         self._settlers: list[tuple[Strand, anyio.Event, bool]] = []
 
     # -- the count -------------------------------------------------------------------------------
@@ -162,7 +175,7 @@ class Ledger:
 
     async def next_quiet(self) -> None:
         """Wait for the next time the count reaches zero (or a `nudge`)."""
-        event = anyio.Event()
+        event = self.event()
         self._waiters.append(event)
         await event.wait()
 

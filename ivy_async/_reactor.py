@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     import anyio.abc
 
     from ._core import Core
+    from ._ledger import Event
     from ._run import Run
 
 __all__ = ["Job", "Lifecycle"]
@@ -55,7 +56,7 @@ class Lifecycle:
     def __init__(self, core: Core, propagate: bool) -> None:
         self._core = core
         self.jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
-        self._reactor_idle: anyio.Event | None = None
+        self._reactor_idle: Event | None = None
         self.propagate = propagate
         """Keep command failures (``failures``) for the next host call to raise."""
         self.failures: list[BaseException] = []
@@ -93,9 +94,10 @@ class Lifecycle:
 
     async def reactor(self) -> None:
         """The reactor task: drain the jobs, then sleep until the next one."""
+        make_event = self._core.ledger.event
         while True:
             self.drain_jobs()
-            self._reactor_idle = event = anyio.Event()
+            self._reactor_idle = event = make_event()
             await event.wait()
 
     # -- decisions -------------------------------------------------------------------------------

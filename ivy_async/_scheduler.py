@@ -173,10 +173,8 @@ class Scheduler:
         core.tg = tg = anyio.create_task_group()
         await tg.__aenter__()
         # The backend is chosen once, here: the gate, the timers and the spawns are its own.
-        core.backend = backend = current_backend()
-        core.gate = self._gate = backend.tick_gate()
-        core.timers = self._timers = backend.timers()
-        core.spawn = backend.spawner(core)
+        backend = core.take_backend(current_backend())
+        self._gate, self._timers = core.gate, core.timers
         self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)

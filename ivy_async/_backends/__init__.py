@@ -28,8 +28,11 @@ from collections.abc import Callable, Iterator
 from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
+import anyio
+
 if TYPE_CHECKING:
     from ivy_async._core import Core
+    from ivy_async._ledger import Event
     from ivy_async._park import TickGate, Timers
     from ivy_async._scheduler import Scheduler
 
@@ -73,6 +76,11 @@ class Backend(ABC):
         """Wait for the body tasks still ending that the task group does not wait for (the
         shutdown has ended every run; none here: the task group waits for its own)."""
         return
+
+    def event(self) -> Event:
+        """A new one-shot event for the scheduler's own waits (the quiet waiters, the
+        reactor's idle wait, a suspended strand's resumption): here an ``anyio.Event``."""
+        return anyio.Event()
 
     def guard_sigint(self) -> Callable[[], None] | None:
         """Protect the scheduler's bookkeeping from a Ctrl+C raised in it; return the undo

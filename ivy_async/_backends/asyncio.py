@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from ivy_async._core import Core
     from ivy_async._driver import Strand
 
-__all__ = ["AsyncioBackend", "AsyncioGate", "AsyncioTimers", "backend"]
+__all__ = ["AsyncioBackend", "AsyncioGate", "AsyncioTimers", "FutureEvent", "backend"]
 
 logger = logging.getLogger("ivy_async")
 
@@ -182,6 +182,31 @@ class AsyncioTimers(Timers):
             waker.set_result(None)
 
 
+class FutureEvent:
+    """A one-shot event on one plain future (``anyio.Event`` builds an ``asyncio.Event``, its
+    deque and a future per waiter, behind two wrappers). One task waits on it at most, and
+    only ivy_async's own waits use it; a cancelled wait cancels the future, and ``set()``
+    after that does nothing."""
+
+    __slots__ = ("_future",)
+
+    def __init__(self, future: asyncio.Future[None]) -> None:
+        self._future = future
+
+    def set(self) -> None:
+        """Wake the waiter (once; later calls do nothing)."""
+        if not self._future.done():
+            self._future.set_result(None)
+
+    def is_set(self) -> bool:
+        """Whether `set` was called (a cancelled wait does not count)."""
+        return self._future.done() and not self._future.cancelled()
+
+    def wait(self) -> asyncio.Future[None]:
+        """The awaitable that completes on `set`."""
+        return self._future
+
+
 class AsyncioBackend(Backend):
     """asyncio (Python 3.11 and later)."""
 
@@ -216,6 +241,9 @@ class AsyncioBackend(Backend):
             task.add_done_callback(done)
 
         return spawn
+
+    def event(self) -> FutureEvent:
+        return FutureEvent(asyncio.get_running_loop().create_future())
 
     async def join(self, core: Core) -> None:
         tasks = core.tasks

@@ -40,6 +40,7 @@ from ._enums import RunState
 from ._park import RELEASED, TICK
 
 if TYPE_CHECKING:
+    from ._ledger import Event
     from ._run import Run
     from ._scheduler import Scheduler
 
@@ -74,7 +75,8 @@ class Strand:
         self.hook_counted = False
         self.park_gen = RELEASED  # the gate's generation it is parked in (see _park)
         # Set while the strand holds a result: the resumption or the run's end sets it.
-        self.resume_event: anyio.Event | _Hold | None = None
+        # (The scheduler's own event, `Ledger.event`: a plain future's on asyncio.)
+        self.resume_event: Event | _Hold | None = None
         self.task: Any = None  # trio: the strand's task, for the gate (see _backends.trio)
         self.gate_abort: Any = None  # trio: its abort function at the gate
 
@@ -154,7 +156,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
         while rec.paused:
             # Woken while suspended: hold (send, error) and execute nothing until resumed.
             ledger.pay_slice(strand)
-            strand.resume_event = event = anyio.Event()
+            strand.resume_event = event = ledger.event()
             with anyio.CancelScope(shield=True):
                 yield from event.wait().__await__()
             strand.resume_event = None

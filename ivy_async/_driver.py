@@ -96,18 +96,23 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
     join, rejoin = fast if fast is not None else (None, None)
     slow = sched._slow_threshold
+    # Slices are timed only where a slow one is reported: the periodic loop's overrun report
+    # names the slowest (a tick by hand reports no overrun). The stall watchdog needs the start.
+    timed = sched._period is not None
     watch = sched._watch  # the stall watchdog reads what the loop executes from this record
     ledger = sched._ledger
     clock = perf_counter
     send: Any = None
     error: BaseException | None = None
+    started = 0.0
     while True:
         strand.executing = True
         rec.executing += 1
-        started = clock()
         if watch is not None:
-            watch.since = started
+            watch.since = started = clock()
             watch.who = run
+        elif timed:
+            started = clock()
         try:
             yielded = coro.send(send) if error is None else coro.throw(error)
         except StopIteration as stop:
@@ -116,11 +121,14 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # The slice is over however it ended.
             if watch is not None:
                 watch.who = None
+                if not timed and watch._pending:
+                    watch.flush()  # the stall watchdog reported this slice while it ran
             strand.executing = False
             rec.executing -= 1
-            elapsed = clock() - started
-            if elapsed > slow:
-                sched._note_slow_slice(run, elapsed)
+            if timed:
+                elapsed = clock() - started
+                if elapsed > slow:
+                    sched._note_slow_slice(run, elapsed)
             if strand.counted:
                 ledger.pay_slice(strand)
             if rec.suspend_when_quiet and not rec.executing:

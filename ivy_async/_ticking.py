@@ -237,15 +237,18 @@ class Ticker:
         batch.extend(due)
         watch = core.watch
         raised = core.fatal.raised
+        timed = self.period is not None  # only the periodic loop reports slow steps (drive)
+        started = 0.0
         for run in batch:
             if run.state is not RunState.RUNNING or run._rec.paused:
                 continue
             program = run._rec.activation.program  # type: ignore[union-attr]
-            started = perf_counter()
             if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
-                watch.since = started
+                watch.since = started = perf_counter()
                 watch.what = "step"
                 watch.who = run
+            elif timed:
+                started = perf_counter()
             try:
                 result = program.step()  # type: ignore[union-attr]
             except BaseException as exc:
@@ -254,9 +257,12 @@ class Ticker:
             finally:
                 if watch is not None:
                     watch.who = watch.what = None
-                elapsed = perf_counter() - started
-                if elapsed > self.slow_threshold:
-                    self.note_slow_slice(run, elapsed)
+                    if not timed and watch._pending:
+                        watch.flush()  # the stall watchdog reported this step while it ran
+                if timed:
+                    elapsed = perf_counter() - started
+                    if elapsed > self.slow_threshold:
+                        self.note_slow_slice(run, elapsed)
             if result is not False or run not in active:  # a timer-woken program may ask
                 self.after_step(run, result)  # for every tick from now on
 

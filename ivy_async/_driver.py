@@ -161,50 +161,74 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                     send = yield yielded
             except BaseException as exc:  # a result like any other: held, forwarded
                 error = exc
-        while rec.paused:
-            # Woken while suspended: hold (send, error) and execute nothing until resumed.
-            ledger.pay_slice(strand)
-            strand.resume_event = event = ledger.event()
-            with anyio.CancelScope(shield=True):
-                yield from event.wait().__await__()
-            strand.resume_event = None
-            if not run.state.live:
-                # Ended while suspended: the task's scope is cancelled; deliver that to the body.
-                if error is None:
-                    try:
-                        yield from anyio.lowlevel.checkpoint().__await__()
-                    except BaseException as exc:
-                        error = exc
-                break
-            # Resumed: continue where it stopped, at the next tick. The scheduler counted the
-            # resumption; it is accounted for once this strand is parked at the gate again (and
-            # again after each further resumption that wakes it there before the tick).
-            while True:
-                ledger.pay_slice(strand)
-                try:
-                    released = yield from _next_tick(strand)
-                except BaseException as exc:  # pragma: no cover - a shielded park raises nothing
-                    send, error = None, exc
-                    break
-                if released or rec.paused or not run.state.live:
-                    break
-            if strand.hook_owed and not rec.paused:
-                ledger.owe_hook(strand)  # the held hook goes on: owed again
+        if rec.paused:  # woken while suspended: hold the result, execute nothing
+            send, error = yield from _hold(strand, send, error)
         if run.state is not _RUNNING and not run.state.live:
-            tail = rec.hook_tail
-            if tail is not None:
-                # An async end(SUSPENDED) of this run still runs: its finally blocks wait for
-                # it (a run's code never overlaps its own hooks).
-                with anyio.CancelScope(shield=True):
-                    yield from tail.wait().__await__()
+            error = yield from _ended(strand, error)
+
+
+@types.coroutine
+def _hold(
+    strand: Strand, send: Any, error: BaseException | None
+) -> Generator[Any, Any, tuple[Any, BaseException | None]]:
+    """The driver's hold: ``strand``'s run is suspended and its body's next result (``send``
+    or ``error``) has arrived. Execute nothing until the run resumes (then wait for the next
+    tick) or ends; return the result to hand the body then."""
+    run = strand.run
+    rec = run._rec
+    ledger = run._sched._ledger
+    while rec.paused:
+        ledger.pay_slice(strand)
+        strand.resume_event = event = ledger.event()
+        with anyio.CancelScope(shield=True):
+            yield from event.wait().__await__()
+        strand.resume_event = None
+        if not run.state.live:
+            # Ended while suspended: the task's scope is cancelled; deliver that to the body.
             if error is None:
-                # Ended while its wake-up was already on its way (released by this tick before
-                # another slice cancelled it, or a foreign await that completed): the body must
-                # not run another slice. Its task's scope is cancelled; deliver that instead.
                 try:
                     yield from anyio.lowlevel.checkpoint().__await__()
                 except BaseException as exc:
                     error = exc
+            break
+        # Resumed: continue where it stopped, at the next tick. The scheduler counted the
+        # resumption; it is accounted for once this strand is parked at the gate again (and
+        # again after each further resumption that wakes it there before the tick).
+        while True:
+            ledger.pay_slice(strand)
+            try:
+                released = yield from _next_tick(strand)
+            except BaseException as exc:  # pragma: no cover - a shielded park raises nothing
+                send, error = None, exc
+                break
+            if released or rec.paused or not run.state.live:
+                break
+        if strand.hook_owed and not rec.paused:
+            ledger.owe_hook(strand)  # the held hook goes on: owed again
+    return send, error
+
+
+@types.coroutine
+def _ended(
+    strand: Strand, error: BaseException | None
+) -> Generator[Any, Any, BaseException | None]:
+    """``strand``'s run has ended while its body waited: return what to throw into the body
+    (``error`` if it already has one, else the cancellation of the run's scope)."""
+    tail = strand.run._rec.hook_tail
+    if tail is not None:
+        # An async end(SUSPENDED) of this run still runs: its finally blocks wait for it (a
+        # run's code never overlaps its own hooks).
+        with anyio.CancelScope(shield=True):
+            yield from tail.wait().__await__()
+    if error is None:
+        # Ended while its wake-up was already on its way (released by this tick before another
+        # slice cancelled it, or a foreign await that completed): the body must not run another
+        # slice. Its task's scope is cancelled; deliver that instead.
+        try:
+            yield from anyio.lowlevel.checkpoint().__await__()
+        except BaseException as exc:
+            error = exc
+    return error
 
 
 class _Hold:

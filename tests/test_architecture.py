@@ -44,7 +44,6 @@ Key = tuple[str, str]
 LONG_DEFINITIONS: frozenset[Key] = frozenset(
     {
         ("_command.py", "Command"),  # the builder and the class API share one class for now
-        ("_driver.py", "drive"),  # the driver loop is moving into the backends package
         ("_reactor.py", "Lifecycle"),
         ("examples/demo.py", "build_commands"),  # the demo's commands, one after the other
     }

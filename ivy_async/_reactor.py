@@ -159,6 +159,8 @@ class Lifecycle:
         preds = core.arbiter.claim(run)
         run._rec.pending_preds = len(preds)
         for pred in preds:
+            if pred._rec.drain_waiters is None:
+                pred._rec.drain_waiters = []
             pred._rec.drain_waiters.append((run, epoch))
         if resuming and run._rec.begun and core.events:
             core.events.emit(Resumed(core.sched.time, run))
@@ -481,8 +483,8 @@ class Lifecycle:
             run._rec.draining = False
             self._core.ledger.pay()  # owed since it began to drain (drain)
         self._core.arbiter.stopped(run)
-        waiters, run._rec.drain_waiters = run._rec.drain_waiters, []
-        for waiter, epoch in waiters:
+        waiters, run._rec.drain_waiters = run._rec.drain_waiters, None
+        for waiter, epoch in waiters or ():
             if waiter._rec.epoch == epoch:
                 waiter._rec.pending_preds -= 1
                 if waiter._rec.pending_preds == 0:

@@ -36,7 +36,16 @@ class Frames(list["Activation"]):
 
     def __init__(self) -> None:
         super().__init__()
-        self.watchers: list[FrameWatcher] = []
+        # One shared empty tuple until something watches (no list per run).
+        self.watchers: tuple[FrameWatcher, ...] = ()
+
+    def watch(self, watcher: FrameWatcher) -> None:
+        """Tell ``watcher`` of every frame that starts or ends from now on."""
+        self.watchers = (*self.watchers, watcher)
+
+    def unwatch(self, watcher: FrameWatcher) -> None:
+        """Stop telling ``watcher`` (nothing if it does not watch)."""
+        self.watchers = tuple(w for w in self.watchers if w is not watcher)
 
     def append(self, activation: Activation) -> None:
         super().append(activation)
@@ -98,8 +107,9 @@ class RunRecord:
     """The end hook returned and every waiter was told."""
     done_event: anyio.Event | DoneSignal | None = None
     """Set when the run is finalized (made on the first ``wait()``)."""
-    drain_waiters: list[tuple[Run, int]] = field(default_factory=list)
-    """Runs waiting for this one to drain, each with its epoch when it started waiting."""
+    drain_waiters: list[tuple[Run, int]] | None = None
+    """Runs waiting for this one to drain, each with its epoch when it started waiting (the
+    list is made for the first)."""
     draining: bool = False
     """Being ended or suspended: its hooks run, its requirements are not yet free."""
     pending_preds: int = 0

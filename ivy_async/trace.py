@@ -217,15 +217,15 @@ class TraceRecorder(ClosedOnExit):
             self._on_frame(run, activation, started)
 
         track.watcher = watcher
-        run._rec.frames.watchers.append(watcher)
+        run._rec.frames.watch(watcher)
         for frame in run._rec.frames:  # already running when the recording began
             track.children[frame] = time
 
     def _unwatch_children(self, run: Run, track: _RunTrack, time: float, **end: Any) -> None:
         self._close_children(run, track, time, **end)
         track.children.clear()
-        if track.watcher is not None and track.watcher in run._rec.frames.watchers:
-            run._rec.frames.watchers.remove(track.watcher)
+        if track.watcher is not None:
+            run._rec.frames.unwatch(track.watcher)
         track.watcher = None
 
     def _on_frame(self, run: Run, activation: Activation, started: bool) -> None:

@@ -4,7 +4,10 @@ Decisions are synchronous and never run user code: ``schedule``, ``cancel`` and 
 change states and ownership at once (the arbiter decides) and put the work that follows on a FIFO
 of *jobs*: begin a run, deliver suspension or end hooks, resume. One reactor task drains the
 jobs, so a ``schedule`` called from a hook, a body or a binding is just another decision followed
-by more jobs: re-entrancy never recurses. Each queued job is owed work until it has run.
+by more jobs: re-entrancy never recurses. Each queued job is owed work until it has run. The
+host's ``settle()`` and ``tick()`` drain the queue themselves before they wait (the same jobs in
+the same order, one hop fewer: `ivy_async._ledger.Ledger.quiet`); a command's own task never
+does.
 
 Invariants
 ----------

@@ -15,8 +15,9 @@ imported the first time it is asked for):
   behaviour the fast paths must match.
 
 Each backend provides the tick gate (`ivy_async._park.TickGate`), the timers' wake-ups
-(`ivy_async._park.Timers`), the spawn of a body's task, and the SIGINT guard. The scheduler's
-backend, once it is entered, is `backend_of(scheduler)`.
+(`ivy_async._park.Timers`), the spawn of a body's task (and, for tasks outside the task group,
+the wait for them at the shutdown), the scheduler's internal events, and the SIGINT guard.
+The scheduler's backend, once it is entered, is `backend_of(scheduler)`.
 """
 
 from __future__ import annotations

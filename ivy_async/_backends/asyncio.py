@@ -12,6 +12,10 @@ of its own until the release (it was not released, and no body code runs), so ca
 parked runs at once costs one wake-up each. (Python 3.10 has no ``Task.cancelling()``: there
 asyncio gets the portable backend.) A sleeper awaits a plain future of its own.
 
+A body's task is the loop's own task (`AsyncioBackend.spawner`), not an anyio task-group child,
+and the scheduler's internal events are plain futures (`FutureEvent`): anyio's task handle and
+``anyio.Event`` are most of a run's memory and a sixth of a handover.
+
 Invariants
 ----------
 - The shared future and every strand's own future complete only in `AsyncioGate.release` (or

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Awaitable, Callable, Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import anyio
 
@@ -34,7 +34,18 @@ if TYPE_CHECKING:
 
     from ._driver import Strand
 
-__all__ = ["Ledger", "LedgerStatistics"]
+__all__ = ["Event", "Ledger", "LedgerStatistics"]
+
+
+class Event(Protocol):
+    """A one-shot event of the scheduler's own (``anyio.Event`` is one; the backend makes them,
+    `ivy_async._backends.Backend.event`)."""
+
+    def set(self) -> None:
+        """Wake the waiter."""
+
+    def wait(self) -> Awaitable[Any]:
+        """What the waiter awaits."""
 
 
 class LedgerStatistics(NamedTuple):
@@ -51,14 +62,16 @@ class LedgerStatistics(NamedTuple):
 class Ledger:
     """The count of owed work, its quiet waiters, and the only code that changes either."""
 
-    __slots__ = ("_settlers", "_waiters", "on_quiet", "owed")
+    __slots__ = ("_settlers", "_waiters", "event", "on_quiet", "owed")
 
     def __init__(self) -> None:
         self.owed = 0
         """The work owed now (read it anywhere; only this class changes it)."""
         self.on_quiet: Callable[[], None] | None = None
         """Called each time the count reaches zero, after the waiters woke (None: nothing)."""
-        self._waiters: list[anyio.Event] = []
+        self.event: Callable[[], Event] = anyio.Event
+        """Makes the quiet waiters' events (the backend's, from the scheduler's entry on)."""
+        self._waiters: list[Event] = []
         self._settlers: list[tuple[Strand, anyio.Event, bool]] = []
 
     # -- the count -------------------------------------------------------------------------------
@@ -136,17 +149,33 @@ class Ledger:
 
     # -- waiting for quiet -----------------------------------------------------------------------
 
-    async def quiet(self) -> bool:
-        """Wait until nothing is owed; True if it had to wait."""
+    async def quiet(self, run_jobs: Callable[[], None] | None = None) -> bool:
+        """Wait until nothing is owed; True if it had to wait.
+
+        ``run_jobs`` (the lifecycle's queued jobs, `Lifecycle.drain_jobs`) runs first, in the
+        waiting task, when something is owed. Only the host may pass it: its ``settle()``, its
+        ``tick()`` and the periodic loop, tasks that run no command's code. There it is safe:
+        the jobs are synchronous and run in their FIFO order, exactly the ones the reactor
+        would have run next, after the decisions that queued them returned (a decision still
+        never runs user code), and a job that decides queues its consequences behind the rest
+        as it would in the reactor. It saves the hop to the reactor task: a built newcomer's
+        start runs in the same turn as its victim's end. Never from a command's own task (a
+        body, an async hook): its code would then run in the middle of another run's job, and
+        a job's hook would run in the task of the code that awaited.
+        """
         if not self.owed:
             return False
+        if run_jobs is not None:
+            run_jobs()
+            if not self.owed:
+                return False
         while self.owed:
             await self.next_quiet()
         return True
 
     async def next_quiet(self) -> None:
         """Wait for the next time the count reaches zero (or a `nudge`)."""
-        event = anyio.Event()
+        event = self.event()
         self._waiters.append(event)
         await event.wait()
 

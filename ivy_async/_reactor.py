@@ -4,7 +4,10 @@ Decisions are synchronous and never run user code: ``schedule``, ``cancel`` and 
 change states and ownership at once (the arbiter decides) and put the work that follows on a FIFO
 of *jobs*: begin a run, deliver suspension or end hooks, resume. One reactor task drains the
 jobs, so a ``schedule`` called from a hook, a body or a binding is just another decision followed
-by more jobs: re-entrancy never recurses. Each queued job is owed work until it has run.
+by more jobs: re-entrancy never recurses. Each queued job is owed work until it has run. The
+host's ``settle()`` and ``tick()`` drain the queue themselves before they wait (the same jobs in
+the same order, one hop fewer: `ivy_async._ledger.Ledger.quiet`); a command's own task never
+does.
 
 Invariants
 ----------
@@ -38,6 +41,7 @@ if TYPE_CHECKING:
     import anyio.abc
 
     from ._core import Core
+    from ._ledger import Event
     from ._run import Run
 
 __all__ = ["Job", "Lifecycle"]
@@ -55,16 +59,10 @@ class Lifecycle:
     def __init__(self, core: Core, propagate: bool) -> None:
         self._core = core
         self.jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
-        self._reactor_idle: anyio.Event | None = None
+        self._reactor_idle: Event | None = None
         self.propagate = propagate
         """Keep command failures (``failures``) for the next host call to raise."""
         self.failures: list[BaseException] = []
-
-    @property
-    def _tg(self) -> anyio.abc.TaskGroup:
-        tg = self._core.tg
-        assert tg is not None
-        return tg
 
     # -- jobs ------------------------------------------------------------------------------------
 
@@ -99,9 +97,10 @@ class Lifecycle:
 
     async def reactor(self) -> None:
         """The reactor task: drain the jobs, then sleep until the next one."""
+        make_event = self._core.ledger.event
         while True:
             self.drain_jobs()
-            self._reactor_idle = event = anyio.Event()
+            self._reactor_idle = event = make_event()
             await event.wait()
 
     # -- decisions -------------------------------------------------------------------------------
@@ -163,6 +162,8 @@ class Lifecycle:
         preds = core.arbiter.claim(run)
         run._rec.pending_preds = len(preds)
         for pred in preds:
+            if pred._rec.drain_waiters is None:
+                pred._rec.drain_waiters = []
             pred._rec.drain_waiters.append((run, epoch))
         if resuming and run._rec.begun and core.events:
             core.events.emit(Resumed(core.sched.time, run))
@@ -348,11 +349,9 @@ class Lifecycle:
             core.ledger.owe_slice(strand)  # the start segment
             run._rec.strands.append(strand)
             run._rec.task_spawned = True
-            backend = core.backend
-            assert backend is not None
-            backend.spawn(
-                self._tg, self._body_task, run, strand, name=f"ivy_async: {run.command.name}"
-            )
+            spawn = core.spawn
+            assert spawn is not None
+            spawn(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
             return
         self._start_program(run)
 
@@ -487,8 +486,8 @@ class Lifecycle:
             run._rec.draining = False
             self._core.ledger.pay()  # owed since it began to drain (drain)
         self._core.arbiter.stopped(run)
-        waiters, run._rec.drain_waiters = run._rec.drain_waiters, []
-        for waiter, epoch in waiters:
+        waiters, run._rec.drain_waiters = run._rec.drain_waiters, None
+        for waiter, epoch in waiters or ():
             if waiter._rec.epoch == epoch:
                 waiter._rec.pending_preds -= 1
                 if waiter._rec.pending_preds == 0:

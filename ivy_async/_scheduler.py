@@ -173,9 +173,8 @@ class Scheduler:
         core.tg = tg = anyio.create_task_group()
         await tg.__aenter__()
         # The backend is chosen once, here: the gate, the timers and the spawns are its own.
-        core.backend = backend = current_backend()
-        core.gate = self._gate = backend.tick_gate()
-        core.timers = self._timers = backend.timers()
+        backend = core.take_backend(current_backend())
+        self._gate, self._timers = core.gate, core.timers
         self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)
@@ -208,6 +207,7 @@ class Scheduler:
                 self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
+            await core.join_tasks()  # body tasks outside the task group
             core.tg.cancel_scope.cancel()
             try:
                 await core.tg.__aexit__(None, None, None)
@@ -400,7 +400,8 @@ class Scheduler:
         fatal.host_calls += 1
         try:
             core.lifecycle.serve_freed()
-            if not await core.ledger.quiet():
+            # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
+            if not await core.ledger.quiet(None if caller else core.lifecycle.drain_jobs):
                 await anyio.lowlevel.checkpoint()
         finally:
             fatal.host_calls -= 1

@@ -91,6 +91,7 @@ class Ticker:
         sched = core.sched
         lifecycle = core.lifecycle
         ledger = core.ledger
+        jobs = lifecycle.drain_jobs  # the host runs them itself (see Ledger.quiet)
         self.ticking = True
         tick_time = sched.time
         started = perf_counter()
@@ -98,7 +99,7 @@ class Ticker:
         try:
             self._pre_tick()
             lifecycle.serve_freed()
-            yielded = await ledger.quiet()  # start segments of runs started so far
+            yielded = await ledger.quiet(jobs)  # start segments of runs started so far
             core.in_step = True
             try:
                 now = sched.time
@@ -114,11 +115,11 @@ class Ticker:
                 finally:
                     core.record.leave(held)
                 self.step_programs(due)
-                yielded = await ledger.quiet() or yielded
+                yielded = await ledger.quiet(jobs) or yielded
             finally:
                 core.in_step = False
             lifecycle.serve_freed()
-            yielded = await ledger.quiet() or yielded
+            yielded = await ledger.quiet(jobs) or yielded
             if not yielded:
                 await anyio.lowlevel.checkpoint()
         finally:
@@ -236,15 +237,18 @@ class Ticker:
         batch.extend(due)
         watch = core.watch
         raised = core.fatal.raised
+        timed = self.period is not None  # only the periodic loop reports slow steps (drive)
+        started = 0.0
         for run in batch:
             if run.state is not RunState.RUNNING or run._rec.paused:
                 continue
             program = run._rec.activation.program  # type: ignore[union-attr]
-            started = perf_counter()
             if watch is not None:  # the stall watchdog's record, inline (see _watchdog)
-                watch.since = started
+                watch.since = started = perf_counter()
                 watch.what = "step"
                 watch.who = run
+            elif timed:
+                started = perf_counter()
             try:
                 result = program.step()  # type: ignore[union-attr]
             except BaseException as exc:
@@ -253,9 +257,12 @@ class Ticker:
             finally:
                 if watch is not None:
                     watch.who = watch.what = None
-                elapsed = perf_counter() - started
-                if elapsed > self.slow_threshold:
-                    self.note_slow_slice(run, elapsed)
+                    if not timed and watch._pending:
+                        watch.flush()  # the stall watchdog reported this step while it ran
+                if timed:
+                    elapsed = perf_counter() - started
+                    if elapsed > self.slow_threshold:
+                        self.note_slow_slice(run, elapsed)
             if result is not False or run not in active:  # a timer-woken program may ask
                 self.after_step(run, result)  # for every tick from now on
 

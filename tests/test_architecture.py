@@ -43,7 +43,6 @@ Key = tuple[str, str]
 # (file, qualified name of the function or class).
 LONG_DEFINITIONS: frozenset[Key] = frozenset(
     {
-        ("_driver.py", "drive"),  # the driver loop is moving into the backends package
         ("_reactor.py", "Lifecycle"),
     }
 )

@@ -1,9 +1,10 @@
 """The scheduler's shared state, and the rooms that work on it.
 
 `Scheduler` is the public facade; the work is done in rooms below it, each in a module of its
-own: `Lifecycle` (the jobs, decisions and the life of a run), `Hooks` (hook sequencing),
-`Ticker` (the tick, the periodic loop, step programs and the tick statistics) and `Fatal` (a
-``KeyboardInterrupt`` or other base exception raised in user code). What more than one room reads
+own: `Lifecycle` (the jobs, decisions and the stopping of a run), `Starter` (beginning and
+resuming a run), `Hooks` (hook sequencing), `Ticker` (the tick, the periodic loop, step
+programs and the tick statistics) and `Fatal` (a ``KeyboardInterrupt`` or other base exception
+raised in user code). What more than one room reads
 or writes lives here, in declared fields; a room's own state stays in the room. Rooms call each
 other's public methods through this object.
 """
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
     from ._reactor import Lifecycle
     from ._run import Run
     from ._scheduler import Scheduler
+    from ._starting import Starter
     from ._ticking import Ticker
     from ._watchdog import Unwatched, Watchdog
 
@@ -59,6 +61,7 @@ class Core:
         "record",
         "sched",
         "spawn",
+        "starter",
         "step_active",
         "tasks",
         "tg",
@@ -109,6 +112,7 @@ class Core:
         """The backend's cancellation exception, from ``__aenter__`` on."""
         # The rooms, set by the scheduler right after this (each takes this object).
         self.lifecycle: Lifecycle
+        self.starter: Starter
         self.hooks: Hooks
         self.ticker: Ticker
         self.fatal: Fatal

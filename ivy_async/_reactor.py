@@ -25,21 +25,14 @@ from __future__ import annotations
 import logging
 from collections import deque
 from collections.abc import Callable
-from time import perf_counter
 from typing import TYPE_CHECKING, Any
 
-import anyio
-
 from ._arbiter import Verdict
-from ._context import Context
-from ._driver import Strand, drive
 from ._enums import EndCondition, InterruptedBehavior, RunState
-from ._events import Ended, Failed, HookFailed, Queued, Rejected, Resumed, Started, Suspended
-from ._hooks import HookCall, end_calls, resume_calls, suspension_calls
+from ._events import Ended, Failed, HookFailed, Queued, Rejected, Resumed, Suspended
+from ._hooks import HookCall, end_calls, suspension_calls
 
 if TYPE_CHECKING:
-    import anyio.abc
-
     from ._core import Core
     from ._ledger import Event
     from ._run import Run
@@ -168,7 +161,7 @@ class Lifecycle:
         if resuming and run._rec.begun and core.events:
             core.events.emit(Resumed(core.sched.time, run))
         if not preds:
-            self.enqueue(self.go, run, epoch)
+            self.enqueue(self._core.starter.go, run, epoch)
 
     def drain(self, run: Run) -> None:
         """``run`` was displaced: it owes the ledger until it has stopped (`stopped`)."""
@@ -320,104 +313,7 @@ class Lifecycle:
             self.failures.clear()
             raise exc
 
-    # -- jobs: what follows a decision -----------------------------------------------------------
-
-    def go(self, run: Run, epoch: int) -> None:
-        """All predecessors stopped: begin a fresh run, or resume a suspended one."""
-        if run._rec.epoch != epoch or run.state is not RunState.RUNNING:
-            return
-        if run._rec.begun:
-            self._resume_hooks(run, epoch)
-            return
-        run._rec.paused = False  # suspended before it began: nothing to hold, it simply begins now
-        if run._rec.task_spawned:
-            return  # its task has not run yet: it begins when it does, now that it may
-        core = self._core
-        held = core.record.enter(run, "start")  # a lazy command's factory runs here
-        try:
-            activation = run.command._activate(run)
-        except BaseException as exc:
-            core.fatal.raised(run, exc)
-            return
-        finally:
-            core.record.leave(held)
-        run._rec.activation = activation
-        if core.events:
-            core.events.emit(Started(core.sched.time, run))
-        if activation.body is not None:
-            strand = Strand(run)
-            core.ledger.owe_slice(strand)  # the start segment
-            run._rec.strands.append(strand)
-            run._rec.task_spawned = True
-            spawn = core.spawn
-            assert spawn is not None
-            spawn(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
-            return
-        self._start_program(run)
-
-    def _start_program(self, run: Run) -> None:
-        """A step program's start segment, inline."""
-        core = self._core
-        activation = run._rec.activation
-        assert activation is not None
-        program = activation.program
-        assert program is not None
-        run._rec.begun = True
-        ticker = core.ticker
-        started = perf_counter()
-        held = core.record.enter(run, "start")
-        try:
-            result = program.start()
-        except BaseException as exc:
-            core.fatal.raised(run, exc)
-            return
-        finally:
-            core.record.leave(held)
-            elapsed = perf_counter() - started
-            if elapsed > ticker.slow_threshold:
-                ticker.note_slow_slice(run, elapsed)
-        ticker.after_step(run, result)
-
-    async def _body_task(self, run: Run, strand: Strand) -> None:
-        core = self._core
-        if not run.state.live:  # ended before its task ever ran: no hooks at all
-            core.ledger.pay_slice(strand)
-            self.finalize(run)
-            return
-        if run.state is RunState.SUSPENDED:  # suspended before its task ran: begin when resumed
-            core.ledger.pay_slice(strand)
-            run._rec.strands.remove(strand)
-            run._rec.task_spawned = False
-            return
-        run._rec.begun = True
-        activation = run._rec.activation
-        assert activation is not None
-        assert activation.body is not None
-        outer: BaseException | None = None
-        try:
-            with anyio.CancelScope() as scope:
-                run._rec.scope = scope
-                await drive(strand, activation.body(Context(run, strand)))
-        except core.cancelled_exc as exc:  # cancelled from outside the scheduler
-            outer = exc
-            if run.state.live:
-                self.end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
-        except BaseException as exc:
-            core.fatal.raised(run, exc)
-        else:
-            if run.state.live:
-                self.end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
-        core.ledger.pay_slice(strand)  # (the driver has paid it on every exit)
-        with anyio.CancelScope(shield=True):
-            tail = run._rec.hook_tail
-            if tail is not None:  # a suspension or resume hook still running goes first
-                await tail.wait()
-            hooks = core.hooks
-            await hooks.await_all(run, hooks.call(run, self._terminal_calls(run)))
-        self.stopped(run, terminal=True)
-        self.serve_freed()
-        if outer is not None:
-            raise outer
+    # -- stopping: the hooks that end or suspend a run -----------------------------------------
 
     def _suspension_hooks(self, run: Run) -> None:
         if not run.state.live or not run._rec.draining:
@@ -434,40 +330,10 @@ class Lifecycle:
         if run.state.live and run._rec.draining:
             self.stopped(run, terminal=False)
 
-    def _resume_hooks(self, run: Run, epoch: int) -> None:
-        core = self._core
-        calls: list[HookCall] = []
-        if run._rec.hooks_suspended:
-            run._rec.hooks_suspended = False
-            activation = run._rec.activation
-            assert activation is not None
-            calls = resume_calls(activation, run._rec.frames)
-
-        def unpause(run: Run) -> None:
-            if run._rec.epoch != epoch or run.state is not RunState.RUNNING:
-                return
-            run._rec.paused = False
-            ledger = core.ledger
-            for strand in run._rec.strands:
-                if strand.resume_event is not None:
-                    ledger.owe_slice(strand)  # owed: until it is parked at the gate again
-                    strand.resume_event.set()
-                elif strand.hook_owed:
-                    ledger.owe_hook(strand)  # its hook, not held meanwhile, is owed again
-            activation = run._rec.activation
-            if activation is not None and activation.program is not None:
-                wake_at = run._rec.wake_at
-                if wake_at is None or wake_at <= core.sched.time:
-                    core.step_active[run] = None
-                else:
-                    run._rec.timer = core.timers.wake_run_at(run, wake_at)
-
-        core.hooks.then(run, calls, unpause)
-
     def _step_end_hooks(self, run: Run) -> None:
-        self._core.hooks.then(run, self._terminal_calls(run), self._stopped_terminal)
+        self._core.hooks.then(run, self.terminal_calls(run), self._stopped_terminal)
 
-    def _terminal_calls(self, run: Run) -> list[HookCall]:
+    def terminal_calls(self, run: Run) -> list[HookCall]:
         activation = run._rec.activation
         assert activation is not None
         return end_calls(
@@ -491,7 +357,7 @@ class Lifecycle:
             if waiter._rec.epoch == epoch:
                 waiter._rec.pending_preds -= 1
                 if waiter._rec.pending_preds == 0:
-                    self.enqueue(self.go, waiter, epoch)
+                    self.enqueue(self._core.starter.go, waiter, epoch)
         if terminal:
             self.finalize(run)
 

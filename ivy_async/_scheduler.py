@@ -38,6 +38,7 @@ from ._hooks import Hooks
 from ._reactor import Lifecycle
 from ._run import Run
 from ._snapshot import SchedulerStatistics, Snapshot, take_snapshot
+from ._starting import Starter
 from ._ticking import Ticker
 from ._validate import check_seconds, user_location
 from ._watchdog import UNWATCHED, Watchdog, check_stall_options
@@ -134,6 +135,7 @@ class Scheduler:
         self._slow_threshold = slow
         core = self._core = Core(self, timeout, watch, UNWATCHED if watch is None else watch)
         lifecycle = core.lifecycle = Lifecycle(core, bool(propagate_failures))
+        core.starter = Starter(core)
         core.hooks = Hooks(core)
         ticker = core.ticker = Ticker(core, period, slow)
         fatal = core.fatal = Fatal(core)

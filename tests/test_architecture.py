@@ -41,11 +41,7 @@ Key = tuple[str, str]
 # -- the allow-lists: today's known offenders, each a current violation ---------------------------
 
 # (file, qualified name of the function or class).
-LONG_DEFINITIONS: frozenset[Key] = frozenset(
-    {
-        ("_reactor.py", "Lifecycle"),
-    }
-)
+LONG_DEFINITIONS: frozenset[Key] = frozenset()  # every function and class is within bounds
 
 # (file, qualified name of the function or class holding the comparison, or "<module>").
 BACKEND_COMPARISONS: frozenset[Key] = frozenset()  # every backend test is in _backends/

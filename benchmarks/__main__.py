@@ -33,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--only",
         metavar="GROUP[,GROUP]",
-        help="run only these groups (a group's name or its start, any case): " + "; ".join(GROUPS),
+        help="run only these groups (a group's name or its start, any case): "
+        + "; ".join(GROUPS).replace("%", "%%"),  # argparse formats help with %
     )
     parser.add_argument("--rounds", type=int, help="rounds per row (default 5)")
     parser.add_argument("--ticks", type=int, help="timed ticks per round (default 200)")

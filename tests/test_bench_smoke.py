@@ -82,3 +82,14 @@ def test_the_docs_table_is_replaced_from_a_report(tmp_path: Path) -> None:
     assert "Python 3.11.7, anyio 4.16.0" in text
     assert "| g | n | asyncio | 1.00 µs |" in text
     assert text.endswith("</div>\n\n![plot](x.png)\n")
+
+
+def test_help_lists_every_group(capsys: pytest.CaptureFixture[str]) -> None:
+    # A group's name may hold a "%" ("mixed 10% busy / 90% sleeping"), which argparse's help
+    # formatting would take for a placeholder.
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"])
+    assert stop.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for group in GROUPS:
+        assert " ".join(group.split()) in out

@@ -76,15 +76,19 @@ class TickGate:
     counted at once (it owes the tick a slice), before it has even woken.
 
     This class keeps the generations and the parked list; a backend's subclass provides the
-    wait (`park`) and the wake-up (`_wake`, or all of `release`). A scheduler holds a bare
-    ``TickGate`` until it is entered (nothing parks before), then its backend's.
+    wait (`park`) and the wake-up (`_wake`, or `_wake_one` for each released strand's task). A
+    scheduler holds a bare ``TickGate`` until it is entered (nothing parks before), then its
+    backend's.
     """
 
-    __slots__ = ("_gen", "_parked")
+    __slots__ = ("_gen", "_parked", "_wake_one")
 
     def __init__(self) -> None:
         self._gen = 0
         self._parked: list[Strand] = []
+        # A backend that wakes each released strand's task by itself (trio) sets this; the
+        # others wake them all at once in `_wake`.
+        self._wake_one: Callable[[Any], None] | None = None
 
     def _enter(self, strand: Strand) -> int:
         """Put ``strand`` on the list for the current generation; return the generation."""
@@ -123,6 +127,7 @@ class TickGate:
         self._gen = gen + 1
         self._parked = []
         count = 0
+        wake_one = self._wake_one
         # A withdrawn strand may be listed twice (it parked again in the same generation);
         # marking it released on its first entry skips the second.
         for strand in parked:
@@ -130,6 +135,8 @@ class TickGate:
                 strand.park_gen = RELEASED
                 strand.counted = True
                 count += 1
+                if wake_one is not None:
+                    wake_one(strand.task)
         self._wake()
         return count
 

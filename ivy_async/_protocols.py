@@ -8,14 +8,14 @@ nothing of the package at run time.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from types import TracebackType
 from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
 
 if TYPE_CHECKING:
     from ._command import Activation
 
-__all__ = ["ClosedOnExit", "HasChildren", "Named"]
+__all__ = ["ClosedOnExit", "HasChildren", "Named", "listen"]
 
 _C = TypeVar("_C", bound="ClosedOnExit")
 
@@ -67,3 +67,14 @@ class ClosedOnExit:
     def _close_on_exit(self, exc: BaseException | None) -> None:
         """Leaving the ``with`` block (``exc``: the exception leaving it, if any): ``close()``."""
         self.close()
+
+
+def listen(listeners: list[Callable[[], None]], fn: Callable[[], None]) -> Callable[[], None]:
+    """Add ``fn`` to ``listeners``; return what takes it off again (idempotent)."""
+    listeners.append(fn)
+
+    def remove() -> None:
+        if fn in listeners:
+            listeners.remove(fn)
+
+    return remove

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import anyio
 
 from ._enums import EndCondition, RunState
+from ._protocols import listen
 
 if TYPE_CHECKING:
     from ._command import Activation, Command
@@ -224,14 +225,7 @@ class Run:
         if not isinstance(signal, DoneSignal):
             signal = DoneSignal(signal if signal is not None else anyio.Event())
             self._rec.done_event = signal
-        callbacks = signal.callbacks
-        callbacks.append(callback)
-
-        def forget() -> None:
-            if callback in callbacks:
-                callbacks.remove(callback)
-
-        return forget
+        return listen(signal.callbacks, callback)
 
     def __repr__(self) -> str:
         return f"<Run {self.command.name!r} {self.state.name}>"

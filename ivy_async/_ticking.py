@@ -19,6 +19,7 @@ import anyio.lowlevel
 from ._clock import Clock, TickGrid
 from ._enums import EndCondition, RunState
 from ._events import ClockStep, Tick, TickOverrun
+from ._protocols import listen
 from ._snapshot import TickStatistics
 
 if TYPE_CHECKING:
@@ -64,14 +65,7 @@ class Ticker:
 
     def add_pre_tick(self, fn: Callable[[], None]) -> Callable[[], None]:
         """Call ``fn()`` at the start of every tick; returns what stops that (idempotent)."""
-        hooks = self.pre_tick
-        hooks.append(fn)
-
-        def remove() -> None:
-            if fn in hooks:
-                hooks.remove(fn)
-
-        return remove
+        return listen(self.pre_tick, fn)
 
     def statistics(self) -> TickStatistics:
         """The tick statistics of now."""

@@ -21,7 +21,7 @@ import trio
 import trio.lowlevel
 
 from ivy_async._backends import Backend
-from ivy_async._park import RELEASED, WITHDRAWN, Sleep, TickGate, Timers
+from ivy_async._park import WITHDRAWN, Sleep, TickGate, Timers
 from ivy_async._sigint import guard_trio_sigint
 
 if TYPE_CHECKING:
@@ -36,11 +36,11 @@ _SUCCEEDED = trio.lowlevel.Abort.SUCCEEDED
 class TrioGate(TickGate):
     """The tick gate on trio: each strand's task parked with ``wait_task_rescheduled``."""
 
-    __slots__ = ("_reschedule",)
+    __slots__ = ()
 
     def __init__(self) -> None:
         super().__init__()
-        self._reschedule: Callable[[Any], None] = trio.lowlevel.reschedule
+        self._wake_one = trio.lowlevel.reschedule  # each released strand's task
 
     @types.coroutine
     def park(self, strand: Strand) -> Generator[Any, Any, None]:
@@ -53,24 +53,6 @@ class TrioGate(TickGate):
         except BaseException:
             self.left(strand, gen)
             raise
-
-    def release(self) -> int:
-        parked, gen = self._parked, self._gen
-        if not parked:
-            return 0
-        self._gen = gen + 1
-        self._parked = []
-        count = 0
-        reschedule = self._reschedule
-        # A withdrawn strand may be listed twice (it parked again in the same generation);
-        # marking it released on its first entry skips the second.
-        for strand in parked:
-            if strand.park_gen == gen:
-                strand.park_gen = RELEASED
-                strand.counted = True
-                count += 1
-                reschedule(strand.task)
-        return count
 
 
 def _gate_abort(strand: Strand) -> Callable[[Any], Any]:

@@ -131,15 +131,15 @@ async def main():
         sched.schedule(DRIVE)
         await sched.settle()
         gate = sched._gate
-        reschedule = gate._reschedule
+        reschedule = gate._wake_one
 
         def interrupted(task):
-            gate._reschedule = reschedule
+            gate._wake_one = reschedule
             signal.getsignal(signal.SIGINT)(signal.SIGINT, sys._getframe(1))
             reschedule(task)
 
         print("ready", flush=True)
-        gate._reschedule = interrupted
+        gate._wake_one = interrupted
         await anyio.sleep_forever()
 
 try:

@@ -9,7 +9,7 @@ unwrapped. Each test runs under a time bound, so a hang fails instead of stallin
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Callable, Coroutine
+from collections.abc import AsyncIterator, Callable, Coroutine, Iterator
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -383,7 +383,21 @@ def test_a_sync_scheduler_closes_itself_when_a_command_raises_keyboard_interrupt
     assert log.of("drive") == ["start", "tick 1", "end INTERRUPTED"]
 
 
+@pytest.fixture
+def python_sigint() -> Iterator[None]:
+    """SIGINT with Python's own handler, whatever an earlier test in this process (or the test
+    runner's worker) left installed: the sync scheduler only replaces Python's own handler."""
+    import signal
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 @pytest.mark.parametrize("anyio_backend", ["asyncio"])
+@pytest.mark.usefixtures("python_sigint")
 def test_the_sync_schedulers_sigint_handler_defers_inside_bookkeeping(anyio_backend: str) -> None:
     """Called as the signal would call it: in command code it raises, in the loop it defers."""
     import signal

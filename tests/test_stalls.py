@@ -21,7 +21,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 
 import anyio
@@ -199,6 +199,21 @@ async def test_start_segment_between_ticks_of_the_periodic_loop_is_reported_at_t
     assert "(threshold 40 ms)" in seen_inside[0]
 
 
+async def end_arm_with(
+    park_arm: Callable[[EndCondition], Awaitable[None] | None], seen: list[str]
+) -> None:
+    """Run an arm command whose end hook is ``park_arm``, cancel it, and check that the one
+    stall report made while the hook held the loop names the run, its hook and where it held."""
+    async with manual() as sched:
+        sched.schedule(Command(forever, name="arm", requires="arm", on_end=park_arm))
+        await sched.settle()
+        sched.cancel_all()
+        await sched.settle()
+    assert len(seen) == 1
+    assert "command 'arm' (end(INTERRUPTED))" in seen[0]
+    assert held_in(park_arm) in seen[0]
+
+
 async def test_sync_end_hook_that_blocks_is_named_with_its_hook(stalls: StallLog) -> None:
     seen_inside: list[str] = []
 
@@ -206,14 +221,7 @@ async def test_sync_end_hook_that_blocks_is_named_with_its_hook(stalls: StallLog
         hold_until_reported(stalls)
         seen_inside.extend(stalls.messages)
 
-    async with manual() as sched:
-        sched.schedule(Command(forever, name="arm", requires="arm", on_end=park_arm))
-        await sched.settle()
-        sched.cancel_all()
-        await sched.settle()
-    assert len(seen_inside) == 1
-    assert "command 'arm' (end(INTERRUPTED))" in seen_inside[0]
-    assert held_in(park_arm) in seen_inside[0]
+    await end_arm_with(park_arm, seen_inside)
 
 
 async def test_async_hook_that_blocks_is_named_with_its_hook(stalls: StallLog) -> None:
@@ -224,14 +232,7 @@ async def test_async_hook_that_blocks_is_named_with_its_hook(stalls: StallLog) -
         hold_until_reported(stalls)
         seen_inside.extend(stalls.messages)
 
-    async with manual() as sched:
-        sched.schedule(Command(forever, name="arm", requires="arm", on_end=park_arm))
-        await sched.settle()
-        sched.cancel_all()
-        await sched.settle()
-    assert len(seen_inside) == 1
-    assert "command 'arm' (end(INTERRUPTED))" in seen_inside[0]
-    assert held_in(park_arm) in seen_inside[0]
+    await end_arm_with(park_arm, seen_inside)
 
 
 async def test_built_commands_execute_that_blocks_is_named_as_its_step(stalls: StallLog) -> None:

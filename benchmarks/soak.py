@@ -137,7 +137,7 @@ class SoakReport:
 def tables(sched: Scheduler) -> dict[str, int]:
     """Every internal table that could grow, by name."""
     arbiter = sched._arbiter
-    timers = sched._timers.table_sizes()
+    timers = sched._core.timers.table_sizes()
     return {
         "live": len(sched._live),
         "step_active": len(sched._core.step_active),
@@ -146,9 +146,9 @@ def tables(sched: Scheduler) -> dict[str, int]:
         **arbiter.table_sizes(),
         # The heap keeps cancelled entries until it compacts (bounded); count both.
         "timer_heap": timers["timers"],
-        "timers": sum(1 for entry in sched._timers._heap if entry.live),
-        "predicates": sum(1 for entry in sched._timers._until if entry.live),
-        "gate": len(sched._gate),
+        "timers": sum(1 for entry in sched._core.timers._heap if entry.live),
+        "predicates": sum(1 for entry in sched._core.timers._until if entry.live),
+        "gate": len(sched._core.gate),
         "tasks": len(anyio.get_running_tasks()),
     }
 

@@ -373,7 +373,7 @@ class Group:
         i = strand.index
         if run._rec.paused and not self.decided:
             try:  # start at the first tick after the resumption (the driver holds it till then)
-                await sched._gate.park(strand)
+                await sched._core.gate.park(strand)
             except anyio.get_cancelled_exc_class():
                 self.status[i] = _Status.SKIPPED
                 self._over(strand)

@@ -149,7 +149,7 @@ class Context:
         """Wait until ``seconds`` of scheduler time have passed (completes at a tick)."""
         self._check("sleep")
         delay = check_seconds(seconds, f"ctx.sleep in {self._run.command.name!r}")
-        await self._sched._timers.sleep(self._strand, self._sched.time + delay)
+        await self._sched._core.timers.sleep(self._strand, self._sched.time + delay)
 
     async def wait_until(self, pred: Callable[[], object]) -> None:
         """Return once ``pred()`` is true: at once if it is, else at the first tick it is."""
@@ -157,7 +157,7 @@ class Context:
         check_callable(pred, f"ctx.wait_until in {self._run.command.name!r}", "pred")
         if pred():
             return
-        await self._sched._timers.wait_until(self._strand, pred)
+        await self._sched._core.timers.wait_until(self._strand, pred)
 
     async def run(self, cmd: Command) -> RunState:
         """Run ``cmd`` inline under this run's requirements and return its terminal state.

@@ -92,7 +92,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     rec = run._rec  # the scheduler's record of the run
     inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
     sched: Scheduler = run._sched
-    gate = sched._gate
+    gate = sched._core.gate
     fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
     join, rejoin = fast if fast is not None else (None, None)
     slow = sched._slow_threshold
@@ -260,7 +260,7 @@ def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
     must reach the strand before the tick, the run's end or another resumption, wakes it
     through `_Hold`; a cancellation from anywhere else is delivered after the tick.
     """
-    gate = strand.run._sched._gate
+    gate = strand.run._sched._core.gate
     released = False
     with anyio.CancelScope(shield=True) as hold:  # swallows its own cancellation: the hold's
         strand.resume_event = _Hold(hold)

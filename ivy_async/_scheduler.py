@@ -143,8 +143,6 @@ class Scheduler:
         """Subscribe to typed events: ``sched.events.subscribe(print)``."""
         # What other modules of the package use: the same objects as the rooms'.
         self._ledger = core.ledger
-        self._gate = core.gate
-        self._timers = core.timers
         self._arbiter = core.arbiter
         self._live = core.live
         self._hooks = core.hooks
@@ -176,7 +174,6 @@ class Scheduler:
         await tg.__aenter__()
         # The backend is chosen once, here: the gate, the timers and the spawns are its own.
         backend = core.take_backend(current_backend())
-        self._gate, self._timers = core.gate, core.timers
         self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)

@@ -208,10 +208,10 @@ async def test_the_portable_gate_releases_withdraws_and_counts(clock: VirtualClo
         runs = [sched.schedule(ticking(log, f"r{i}")) for i in range(3)]
         await sched.settle()
         assert backends.backend_of(sched) is backends.portable_backend()
-        assert len(sched._gate) == 3
+        assert len(sched._core.gate) == 3
         runs[1].cancel()
         await sched.settle()
-        assert len(sched._gate) == 2
+        assert len(sched._core.gate) == 2
         await sched.tick()
         assert log.of("r0") == log.of("r2") == ["start", "tick 1"]
         assert log.of("r1") == ["start", "end INTERRUPTED"]

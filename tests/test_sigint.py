@@ -130,7 +130,7 @@ async def main():
         sched.schedule(ARM)
         sched.schedule(DRIVE)
         await sched.settle()
-        gate = sched._gate
+        gate = sched._core.gate
         reschedule = gate._wake_one
 
         def interrupted(task):

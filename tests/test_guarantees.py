@@ -4,8 +4,9 @@ Each guarantee below can be broken by a realistic one-line change that leaves ev
 green. The
 tests go through the public API (``schedule``, ``cancel``, ``tick``, ``settle``, hooks and
 ``statistics()``), so they hold whatever shape the core takes; each runs on asyncio and trio,
-and each is bounded by ``anyio.fail_after`` so that a hang fails fast with a message instead of
-stalling the suite.
+and each is bounded so that a hang fails fast with a message instead of stalling the suite: by
+``anyio.fail_after``, or, for item 11, by running in a process of its own (that bug breaks trio's
+own run loop, where no cancel scope reaches).
 
 1. A stale start does not start: a run ended, or suspended and granted again, after its start
    job was queued is not begun (nor resumed) by that job.
@@ -60,13 +61,16 @@ green); the tests pin the behaviour around them, and here is why the bug itself 
   pins the order for the hardest case: suspended and granted again inside its own slice.
 
 Item 10 runs on both backends (the handover holds on both), and its check of the wake-up is
-asyncio's own: ``Task._fut_waiter``, the future a task waits on, is the one place a spurious
+asyncio's own: ``Task._fut_waiter`` of the newcomer's task (taken with
+``asyncio.current_task()`` in its body), the future it waits on, is the one place a spurious
 wake-up shows before it happens.
 """
 
 from __future__ import annotations
 
 import asyncio
+import subprocess
+import sys
 from collections.abc import Awaitable
 from contextlib import AbstractContextManager
 from typing import Any
@@ -536,18 +540,27 @@ async def test_a_newcomer_parks_on_a_fresh_wakeup_after_a_handover(
     sched: Scheduler, anyio_backend: str
 ) -> None:
     log = Log()
+    tasks: list[Any] = []
+
+    async def grab(ctx: Context) -> None:
+        if anyio_backend == "asyncio":
+            tasks.append(asyncio.current_task())
+        log.add("high", "start")
+        for n in range(1, 3):
+            await ctx.tick()
+            log.add("high", f"tick {n}")
+
     with bounded():
         sched.schedule(ticking(log, "low", requires=("arm",)))
         sched.schedule(ticking(log, "bystander", requires=("leg",)))
         await sched.settle()
         await sched.tick()
         # The victim is parked at the tick with the bystander: its end cancels what it waits on.
-        sched.schedule(ticking(log, "high", requires=("arm",), priority=1))
+        sched.schedule(Command(grab, name="high", requires=("arm",), priority=1))
         await sched.settle()
         assert log.of("high") == ["start"]
         if anyio_backend == "asyncio":
-            (task,) = [t for t in asyncio.all_tasks() if t.get_name() == "ivy_async: high"]
-            waiter = task._fut_waiter  # type: ignore[attr-defined]
+            waiter = tasks[0]._fut_waiter  # what the newcomer's task waits on now
             assert waiter is not None
             assert not waiter.done(), "the newcomer parked on a wake-up that has already fired"
         await sched.tick()
@@ -560,30 +573,62 @@ async def test_a_newcomer_parks_on_a_fresh_wakeup_after_a_handover(
 # -- 11. trio: a strand cancelled at the gate leaves it -------------------------------------------
 
 
-async def test_a_body_cancelling_its_own_tick_goes_on_and_owes_nothing(sched: Scheduler) -> None:
-    log = Log()
+# In a process of its own: when the gate releases a strand trio has already woken for its
+# cancellation, trio's own run loop fails an internal assertion and may then hang where no
+# cancel scope reaches (past ``fail_after``, past the test runner's timeout).
+OWN_TICK_CANCELLED = """
+import faulthandler
+import sys
+
+import anyio
+
+from ivy_async import Command, Context, RunState, Scheduler
+from ivy_async.testing import VirtualClock
+
+
+async def main() -> None:
+    log: list[str] = []
     scopes: list[anyio.CancelScope] = []
 
     async def body(ctx: Context) -> None:
         with anyio.CancelScope() as scope:
             scopes.append(scope)
             await ctx.tick()
-            log.add("body", "not reached")
-        log.add("body", f"cancelled: {scope.cancelled_caught}")
+            log.append("not reached")
+        log.append(f"cancelled: {scope.cancelled_caught}")
         await ctx.tick()
-        log.add("body", "tick")
+        log.append("tick")
 
-    with bounded():
-        run = sched.schedule(Command(body, name="body"))
-        await sched.settle()
-        scopes[0].cancel()  # by the host, the body parked at the gate
-        await sched.tick()  # at once: the cancelled strand must not be released
-        await sched.settle()
-        assert sched.statistics().owed == 0
-        await sched.tick()
-    assert log.of("body") == ["cancelled: True", "tick"]
-    assert run.state is RunState.FINISHED
-    assert sched.statistics().owed == 0
+    with anyio.fail_after(10):
+        async with Scheduler(period=None, clock=VirtualClock()) as sched:
+            run = sched.schedule(Command(body, name="body"))
+            await sched.settle()
+            scopes[0].cancel()  # by the host, the body parked at the gate
+            await sched.tick()  # at once: the cancelled strand must not be released
+            await sched.settle()
+            owed_after_first = sched.statistics().owed
+            await sched.tick()
+            print(log, owed_after_first, sched.statistics().owed, run.state.name)
+
+
+faulthandler.dump_traceback_later(5, exit=True)  # a hang: the stacks, and out
+anyio.run(main, backend=sys.argv[1])
+"""
+
+
+@pytest.mark.parametrize("backend", ["asyncio", "trio"])
+def test_a_body_cancelling_its_own_tick_goes_on_and_owes_nothing(backend: str) -> None:
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", OWN_TICK_CANCELLED, backend],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    except subprocess.TimeoutExpired as exc:
+        pytest.fail(f"a tick after a body cancelled its own tick hung: {exc.output!r}")
+    assert done.returncode == 0, f"exited {done.returncode}: {done.stderr}"
+    assert done.stdout.strip() == "['cancelled: True', 'tick'] 0 0 FINISHED"
 
 
 # -- 12. a run granted again waits for its own pending suspension hook -----------------------------

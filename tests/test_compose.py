@@ -5,6 +5,8 @@ The rules these tests check: docs/compositions.md.
 
 from __future__ import annotations
 
+import logging
+
 import anyio
 import pytest
 
@@ -13,6 +15,7 @@ from ivy_async import (
     Command,
     CommandTypeError,
     CompositionError,
+    ConflictBehavior,
     Context,
     EndCondition,
     InterruptedBehavior,
@@ -24,6 +27,7 @@ from ivy_async import (
     deadline,
     infinite,
     instant,
+    lazy,
     loop,
     parallel,
     race,
@@ -1196,3 +1200,301 @@ async def test_regression_body_suspended_before_its_task_ran_does_not_start_unti
     await sched.tick()
     assert run.state is RunState.FINISHED
     assert log.of("low") == ["start", "tick 1", "end NATURALLY"]
+
+
+# -- regressions: children, hand-offs and ends of compositions -------------------------------------
+# Each test below is the smallest reproduction of a bug the stateful suite or the soak
+# found, named for the bug (the comment in it says what used to happen).
+
+
+async def test_tick_waits_for_a_childs_async_end_hook_and_the_hand_off_after_it(
+    sched: Scheduler,
+) -> None:
+    # sequential(a, b): a ends at the first tick and its async end hook awaits. The tick used
+    # to return while that hook was still running (it looked like a foreign await of the
+    # composition's body), so b did not start in the tick in which a ended.
+    log: list[str] = []
+
+    async def a_body(ctx: Context) -> None:
+        await ctx.tick()
+
+    async def a_end(condition: EndCondition) -> None:
+        await anyio.lowlevel.checkpoint()
+        log.append("a end returned")
+
+    async def b_body(ctx: Context) -> None:
+        log.append("b start")
+        await ctx.tick()
+
+    a = Command(a_body, name="a", on_end=a_end)
+    b = Command(b_body, name="b")
+    sched.schedule(sequential(a, b))
+    await sched.settle()
+    await sched.tick()
+    assert log == ["a end returned", "b start"]
+
+
+async def test_child_failure_is_reported_when_its_group_is_cancelled_before_deciding(
+    sched: Scheduler, caplog: pytest.LogCaptureFixture
+) -> None:
+    # A child of a parallel fails; its end hook cancels the group before the group decides.
+    # The group ends INTERRUPTED (the cancel came first), and the child's exception used to
+    # vanish: not raised, not reported.
+    holder: dict[str, Command] = {}
+
+    def boom() -> None:
+        raise RuntimeError("intake jammed")
+
+    async def quick(ctx: Context) -> None:
+        return None
+
+    faulty = (
+        Command.build()
+        .named("faulty")
+        .set_start(boom)
+        .set_end(lambda condition: sched.cancel(holder["group"]))
+    )
+    group = holder["group"] = parallel(Command(quick, name="quick"), faulty)
+    with caplog.at_level(logging.ERROR, logger="ivy_async"):
+        run = sched.schedule(group)
+        assert await run.wait() is RunState.INTERRUPTED
+    assert any("intake jammed" in record.getMessage() for record in caplog.records)
+
+
+async def test_children_of_an_ended_group_run_no_slice_before_its_root_ends_them(
+    clock: VirtualClock, anyio_backend: str
+) -> None:
+    # A suspended parallel of coroutine children is cancelled: the end wakes every held strand.
+    # A child whose task ran before the group's root (trio picks the order at random) used to
+    # run one more slice, INTERRUPTED. Repeated so that trio tries both orders.
+    seen: list[str] = []
+
+    def child(name: str, requirement: str) -> Command:
+        async def body(ctx: Context) -> None:
+            while True:
+                await ctx.tick()
+                seen.append(f"{name} {ctx.run_handle.state.name}")
+
+        return Command(body, name=name, requires=requirement)
+
+    async def hold(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    for _ in range(12):
+        async with Scheduler(period=None, clock=clock) as sched:
+            group = parallel(child("a", "arm"), child("b", "claw"))
+            run = sched.schedule(group.set_interrupted_behavior(InterruptedBehavior.SUSPEND))
+            await sched.settle()
+            await sched.tick()
+            sched.schedule(Command(hold, name="bump", requires="arm", priority=1))
+            await sched.settle()
+            await sched.tick()  # the children are woken, and held
+            seen.clear()
+            run.cancel()
+            assert await run.wait() is RunState.INTERRUPTED
+        assert seen == []
+
+
+@pytest.mark.parametrize("hooks", ["plain", "async"])
+async def test_a_group_cancelled_by_its_childs_suspension_hook_gets_no_end_suspended_after_it(
+    sched: Scheduler, hooks: str
+) -> None:
+    # Suspending a sequence calls its child's end(SUSPENDED), then its own. The child's hook
+    # cancelled the sequence; the sequence's end(SUSPENDED) used to be called (or, async, awaited)
+    # all the same, after the run had ended, and then its terminal end.
+    log: list[tuple[str, EndCondition]] = []
+
+    async def quick(ctx: Context) -> None:
+        pass
+
+    async def forever(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    def child_end(condition: EndCondition) -> None:
+        log.append(("child", condition))
+        if condition is EndCondition.SUSPENDED:
+            sched.cancel(group)
+
+    def group_end(condition: EndCondition) -> None:
+        log.append(("group", condition))
+
+    async def async_child_end(condition: EndCondition) -> None:
+        await anyio.lowlevel.checkpoint()
+        child_end(condition)
+
+    async def async_group_end(condition: EndCondition) -> None:
+        await anyio.lowlevel.checkpoint()
+        group_end(condition)
+
+    plain = hooks == "plain"
+    group = (
+        sequential(
+            Command(quick, name="quick", requires="arm"),
+            Command(forever, name="forever").set_end(child_end if plain else async_child_end),
+        )
+        .named("group")
+        .set_interrupted_behavior(InterruptedBehavior.SUSPEND)
+        .set_end(group_end if plain else async_group_end)
+    )
+    run = sched.schedule(group)
+    await sched.settle()
+    taker = Command(forever, name="taker", requires="arm")
+    sched.schedule(taker.set_conflict_behavior(ConflictBehavior.OVERRIDE))
+    await sched.settle()
+    assert run.state is RunState.INTERRUPTED
+    assert log == [
+        ("child", EndCondition.SUSPENDED),
+        ("child", EndCondition.INTERRUPTED),
+        ("group", EndCondition.INTERRUPTED),
+    ]
+
+
+async def test_step_sequence_starts_no_next_child_after_a_childs_end_hook_cancelled_it(
+    sched: Scheduler,
+) -> None:
+    # A sequence of built commands runs inline in the tick. The first child finished and its end
+    # hook cancelled the sequence; the sequence used to start the second child all the same,
+    # after the run had ended.
+    calls: list[str] = []
+
+    def first_end(condition: EndCondition) -> None:
+        calls.append(f"first end({condition.name})")
+        sched.cancel(seq)
+
+    first = (
+        Command.build()
+        .named("first")
+        .set_execute(lambda: calls.append("first execute"))
+        .set_done(lambda: True)
+        .set_end(first_end)
+    )
+    second = (
+        Command.build()
+        .named("second")
+        .set_start(lambda: calls.append("second start"))
+        .set_execute(lambda: calls.append("second execute"))
+    )
+    seq = sequential(first, second).named("seq")
+    run = sched.schedule(seq)
+    await sched.settle()
+    await sched.tick()
+    await sched.tick()
+    assert run.state is RunState.INTERRUPTED
+    assert calls == ["first execute", "first end(NATURALLY)"]
+
+
+async def test_step_group_steps_no_other_child_after_a_childs_end_hook_cancelled_it(
+    sched: Scheduler,
+) -> None:
+    # A parallel of built commands steps its children in order within the tick. The first child
+    # finished and its end hook cancelled the group; the second child used to be stepped once
+    # more in the same step, after the run had ended.
+    calls: list[str] = []
+    finish = [False]
+
+    def first_end(condition: EndCondition) -> None:
+        calls.append(f"first end({condition.name})")
+        if condition is EndCondition.NATURALLY:
+            sched.cancel(group)
+
+    first = (
+        Command.build()
+        .named("first")
+        .set_execute(lambda: calls.append("first execute"))
+        .set_done(lambda: finish[0])
+        .set_end(first_end)
+    )
+    second = (
+        Command.build()
+        .named("second")
+        .set_execute(lambda: calls.append("second execute"))
+        .set_end(lambda condition: calls.append(f"second end({condition.name})"))
+    )
+    group = parallel(first, second).named("group")
+    run = sched.schedule(group)
+    await sched.settle()
+    await sched.tick()
+    calls.clear()
+    finish[0] = True
+    await sched.tick()
+    assert run.state is RunState.INTERRUPTED
+    assert calls == ["first execute", "first end(NATURALLY)", "second end(INTERRUPTED)"]
+
+
+# -- regressions: ctx.run starts no child it should not, and bounds nesting ------------------------
+# Each test below is the smallest reproduction of a bug the stateful suite or the soak
+# found, named for the bug (the comment in it says what used to happen).
+
+
+async def test_ctx_run_starts_no_child_after_its_run_was_ended_in_the_same_slice(
+    sched: Scheduler,
+) -> None:
+    log: list[str] = []
+
+    async def child_body(ctx: Context) -> None:
+        log.append("child start")
+
+    child = Command(child_body, name="child")
+
+    async def parent_body(ctx: Context) -> None:
+        ctx.run_handle.cancel()  # ended in this slice...
+        await ctx.run(child)  # ...so the child must not start
+
+    run = sched.schedule(Command(parent_body, name="parent"))
+    assert await run.wait() is RunState.INTERRUPTED
+    assert log == []
+
+
+async def test_ctx_run_starts_no_child_while_its_run_is_suspended(sched: Scheduler) -> None:
+    log: list[str] = []
+
+    async def child_body(ctx: Context) -> None:
+        log.append(f"child start, parent {ctx.run_handle.state.name}")
+
+    async def taker_body(ctx: Context) -> None:
+        log.append("taker start")
+
+    child = Command(child_body, name="child", requires="arm")
+    taker = Command(taker_body, name="taker", requires="arm", priority=1)
+
+    async def parent_body(ctx: Context) -> None:
+        ctx.scheduler.schedule(taker)  # suspends this run, in this slice
+        await ctx.run(child)
+
+    parent = Command(
+        parent_body, name="parent", requires="arm", interrupted=InterruptedBehavior.SUSPEND
+    )
+    run = sched.schedule(parent)
+    await sched.settle()
+    assert log == ["taker start"]  # taker finished at once; parent resumes at the next tick
+    await sched.tick()
+    assert log == ["taker start", "child start, parent RUNNING"]
+    assert await run.wait() is RunState.FINISHED
+
+
+async def test_lazy_that_returns_itself_fails_with_a_composition_error_not_a_recursion_error(
+    sched: Scheduler,
+) -> None:
+    # The run used to fail with a RecursionError raised deep in the stack (again while it was
+    # being handled). ctx.run now stops at a nesting depth no real routine reaches.
+    box: dict[str, Command] = {}
+    box["self"] = lazy(lambda: box["self"], requires="arm")
+    run = sched.schedule(box["self"])
+    assert await run.wait() is RunState.FAILED
+    assert isinstance(run.exception, CompositionError)
+
+
+async def test_a_wide_parallel_is_not_mistaken_for_deep_nesting(sched: Scheduler) -> None:
+    async def child(ctx: Context) -> None:
+        await ctx.run(Command(quick, name="leaf"))
+        await ctx.tick()
+
+    async def quick(ctx: Context) -> None:
+        return None
+
+    run = sched.schedule(parallel(*(Command(child, name=f"c{i}") for i in range(100))))
+    await sched.settle()
+    await sched.tick()
+    assert await run.wait() is RunState.FINISHED

@@ -151,3 +151,46 @@ async def test_scheduler_cannot_be_entered_twice(clock: VirtualClock) -> None:
     with pytest.raises(SchedulerNotRunningError, match="entered only once"):
         async with sched:
             pass
+
+
+# -- regressions: shutdown ends a re-suspended run first -------------------------------------------
+# Each test below is the smallest reproduction of a bug the stateful suite or the soak
+# found, named for the bug (the comment in it says what used to happen).
+
+
+async def test_outside_cancellation_does_not_unwind_a_re_suspended_run_before_shutdown_ends_it(
+    clock: VirtualClock,
+) -> None:
+    # A resumes (waiting for its next tick), is suspended again, then the scheduler is cancelled
+    # from outside. A's body used to unwind at once, still SUSPENDED, while the run that had
+    # taken the arm executed; shutdown must end A (INTERRUPTED) first.
+    states: list[RunState] = []
+
+    async def a_body(ctx: Context) -> None:
+        try:
+            while True:
+                await ctx.tick()
+        finally:
+            states.append(ctx.run_handle.state)
+
+    async def one_tick(ctx: Context) -> None:
+        await ctx.tick()
+
+    async def forever(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    with anyio.CancelScope() as outer:
+        async with Scheduler(period=None, clock=clock) as sched:
+            sched.schedule(
+                Command(a_body, name="A", requires="arm", interrupted=InterruptedBehavior.SUSPEND)
+            )
+            await sched.settle()
+            sched.schedule(Command(one_tick, name="bump", requires="arm", priority=1))
+            await sched.settle()
+            await sched.tick()  # bump finishes: A resumes, and waits for its next tick
+            sched.schedule(Command(forever, name="taker", requires="arm", priority=1))
+            outer.cancel()
+            await anyio.sleep_forever()
+    assert outer.cancelled_caught
+    assert states == [RunState.INTERRUPTED]

@@ -40,7 +40,7 @@ from ivy_async import (
     StallError,
 )
 from ivy_async._watchdog import Site, site_of
-from ivy_async.events import Event, HookFailed, Stalled, Started
+from ivy_async.events import Event, HookFailed, Stalled, Started, Tick
 from ivy_async.sync import SyncScheduler
 from ivy_async.testing import VirtualClock
 from ivy_async.trace import COMMANDS_PID, SCHEDULER_PID, TraceRecorder
@@ -821,3 +821,38 @@ async def test_the_watchdog_never_raises_into_ivy_asyncs_own_code() -> None:
     [site] = sites
     assert not site.raisable
     assert site.where == "<no user code>"  # ivy_async's task ran the hook: no user code below
+
+
+# -- regressions: a stall between periodic ticks ---------------------------------------------------
+# Each test below is the smallest reproduction of a bug the stateful suite or the soak
+# found, named for the bug (the comment in it says what used to happen).
+
+
+async def test_time_sleep_in_a_start_segment_between_periodic_ticks_is_reported_while_it_sleeps(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # A start segment scheduled between two ticks of a 20 ms loop slept 0.1 s: the loop missed
+    # five ticks and nothing said so (the overrun report only covers a tick's own slices).
+    # Now the stall watchdog names it, while it sleeps, at two periods.
+    def stall_reports() -> list[str]:
+        return [r.getMessage() for r in caplog.records if r.getMessage().startswith("stall:")]
+
+    seen_during: list[str] = []
+
+    async def read_camera(ctx: Context) -> None:
+        time.sleep(0.1)
+        deadline = time.perf_counter() + 1.0
+        while not stall_reports() and time.perf_counter() < deadline:
+            time.sleep(0.01)  # a loaded machine may take longer: still the same stall
+        seen_during.extend(stall_reports())
+
+    caplog.set_level(logging.WARNING, logger="ivy_async")
+    async with Scheduler(period=0.02) as sched:
+        with anyio.fail_after(3):
+            async with sched.events.stream(Tick) as ticks:
+                await ticks.__anext__()  # a tick is over: the next one is 20 ms away
+            await sched.schedule(Command(read_camera, name="read camera")).wait()
+    [report] = seen_during
+    assert "command 'read camera' (body) has held the event loop for " in report
+    assert "(threshold 40 ms)" in report
+    assert "in read_camera()" in report

@@ -32,7 +32,6 @@ Invariants (true between any two lines of user code)
 from __future__ import annotations
 
 import logging
-import weakref
 from collections.abc import Callable, Hashable
 from typing import TYPE_CHECKING, Literal
 
@@ -46,6 +45,7 @@ if TYPE_CHECKING:
     from ._command import Command
     from ._run import Run
     from ._scheduler import Scheduler
+    from ._subsystem import Subsystem
 
 __all__ = ["Binding", "Wiring", "wiring"]
 
@@ -424,6 +424,7 @@ class Wiring:
         "after_defaults",
         "before_bindings",
         "defaults_paused",
+        "subsystems",
     )
 
     def __init__(self, sched: Scheduler) -> None:
@@ -437,6 +438,8 @@ class Wiring:
         self.before_bindings: list[Callable[[], None]] = []
         self.defaults_paused: Callable[[], bool] = _never
         self.after_defaults: list[Callable[[], None]] = []
+        # The ivy Subsystems registered with this scheduler, in order (None before the first).
+        self.subsystems: list[Subsystem] | None = None
 
     # -- registration ----------------------------------------------------------------------------
 
@@ -534,14 +537,15 @@ def _never() -> bool:
     return False
 
 
-_WIRINGS: weakref.WeakKeyDictionary[Scheduler, Wiring] = weakref.WeakKeyDictionary()
-
-
 def wiring(sched: Scheduler) -> Wiring:
-    """The scheduler's wiring, made (and plugged into its tick) on first use."""
-    found = _WIRINGS.get(sched)
+    """The scheduler's wiring, made (and plugged into its tick) on first use.
+
+    It lives on the scheduler itself: a table keyed by the scheduler would be kept alive by its
+    values (each wiring holds its scheduler), and with it every scheduler that ever had a binding.
+    """
+    found = sched._wiring
     if found is None:
-        found = _WIRINGS[sched] = Wiring(sched)
+        found = sched._wiring = Wiring(sched)
         sched._pre_tick.append(found.pre_tick)
     return found
 

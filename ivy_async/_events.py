@@ -393,7 +393,9 @@ class EventBus:
         """Deliver ``event`` to the log, every matching callback and every stream."""
         level = _log_level(event)
         if level and logger.isEnabledFor(level):
-            logger.log(level, "%.3f s  %s", event.time, event)
+            # A string, not the event: a handler that keeps records (pytest's) must not keep
+            # the run, and through it the scheduler, alive.
+            logger.log(level, "%.3f s  %s", event.time, str(event))
         if self._subscribers:
             self._delivering += 1
             try:

@@ -26,7 +26,7 @@ import anyio
 import anyio.lowlevel
 
 from ._backends import current_backend
-from ._bindings import Binding, wiring
+from ._bindings import Binding, Wiring, wiring
 from ._clock import Clock, MonotonicClock
 from ._command import Command, check_command
 from ._core import Core
@@ -160,6 +160,10 @@ class Scheduler:
         self._last_time = 0.0
         self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
         self._unguard_sigint: Callable[[], None] | None = None
+        # The bindings, defaults and subsystems of this scheduler (made by _bindings.wiring on
+        # first use). Kept here, not in a table keyed by the scheduler, so that a closed
+        # scheduler is freed with everything it wired.
+        self._wiring: Wiring | None = None
 
     # -- lifecycle -------------------------------------------------------------------------------
 

@@ -144,16 +144,15 @@ class Subsystem:
         return f"<{type(self).__name__} {self._name!r}>"
 
 
-_PERIODICS: weakref.WeakKeyDictionary[Scheduler, list[Subsystem]] = weakref.WeakKeyDictionary()
-
-
 def _periodics(sched: Scheduler) -> list[Subsystem]:
-    """The subsystems registered with ``sched``, their periodic() hooked into its tick once."""
-    found = _PERIODICS.get(sched)
+    """The subsystems registered with ``sched``, their periodic() hooked into its tick once.
+
+    The list lives in the scheduler's wiring, so it goes when the scheduler goes."""
+    wired = wiring(sched)
+    found = wired.subsystems
     if found is None:
-        wired = wiring(sched)
         wired._check_usable("Subsystem.register")
-        found = _PERIODICS[sched] = []
+        found = wired.subsystems = []
         wired.before_bindings.append(_caller(found))
     return found
 

@@ -39,7 +39,13 @@ from ._command import check_command
 from ._enums import Edge, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError, RequirementError
 from ._protocols import Named
-from ._validate import callable_name, check_callable, check_seconds, user_location
+from ._validate import (
+    callable_name,
+    check_callable,
+    check_seconds,
+    on_behalf_of,
+    user_location,
+)
 
 if TYPE_CHECKING:
     from ._command import Command
@@ -82,6 +88,7 @@ class Binding:
 
     __slots__ = (
         "_actions",
+        "_bound_at",
         "_failing",
         "_name",
         "_owners",
@@ -102,6 +109,7 @@ class Binding:
         self._round = -1
         self._removed = False
         self._failing = False
+        self._bound_at = user_location()
 
     # -- the condition ---------------------------------------------------------------------------
 
@@ -267,6 +275,15 @@ class Binding:
         if value is previous or not self._actions:
             return
         sched = self._wiring._sched
+        # What the actions schedule was scheduled "at" the line that made this binding (when no
+        # user code is on the stack, as in a sync bridge's or a robot loop's tick).
+        outer = on_behalf_of(self._bound_at)
+        try:
+            self._act(sched, value)
+        finally:
+            on_behalf_of(outer)
+
+    def _act(self, sched: Scheduler, value: bool) -> None:
         for action in list(self._actions):
             kind = action.kind
             if value:  # rising edge
@@ -308,7 +325,7 @@ def _toggle(sched: Scheduler, cmd: Command) -> None:
 
 
 class _Source(Binding):
-    __slots__ = ("_bound_at", "_pred")
+    __slots__ = ("_pred",)
 
     def __init__(self, wiring: Wiring, pred: Callable[[], object], owners: tuple[Run, ...]) -> None:
         name = (
@@ -316,7 +333,6 @@ class _Source(Binding):
         )
         super().__init__(wiring, str(name), owners)
         self._pred = pred
-        self._bound_at = user_location()
 
     def _compute(self) -> bool:
         try:
@@ -418,6 +434,7 @@ class Wiring:
 
     __slots__ = (
         "_bindings",
+        "_default_sites",
         "_defaults",
         "_round",
         "_sched",
@@ -431,6 +448,7 @@ class Wiring:
         self._sched = sched
         self._bindings: dict[Binding, None] = {}
         self._defaults: dict[Hashable, Command] = {}
+        self._default_sites: dict[Hashable, str] = {}  # where each default was set
         self._round = 0
         # Extension points, in call order: subsystems' periodic() reads sensors before any binding
         # is polled; a disabled robot schedules no defaults (rather than ending one every tick);
@@ -484,6 +502,7 @@ class Wiring:
             ) from None
         if cmd is None:
             self._defaults.pop(requirement, None)
+            self._default_sites.pop(requirement, None)
             return
         check_command(cmd, "Scheduler.set_default")
         if requirement not in cmd.requires:
@@ -494,6 +513,7 @@ class Wiring:
                 f".requiring({requirement!r})"
             )
         self._defaults[requirement] = cmd
+        self._default_sites[requirement] = user_location()
 
     # -- the tick, steps 1 and 2 -------------------------------------------------------------------
 
@@ -511,7 +531,11 @@ class Wiring:
             owner = arbiter.owner
             for requirement, cmd in list(self._defaults.items()):
                 if requirement not in owner and not arbiter.is_wanted(requirement):
-                    sched.schedule(cmd)
+                    outer = on_behalf_of(self._default_sites.get(requirement))
+                    try:
+                        sched.schedule(cmd)
+                    finally:
+                        on_behalf_of(outer)
         for hook in self.after_defaults:
             hook()
 

@@ -11,12 +11,18 @@ of the tick sees the same values), and a slot for the default command.
 The choices made
 ----------------
 commands2 registers every subsystem with its one global scheduler when the object is created.
-Here a scheduler is an object a robot (or a test) makes, so a subsystem is registered explicitly,
-with ``register(sched)``, and may be registered with several schedulers (a test makes a fresh
-one). ``periodic()`` runs in the scheduler's tick, ahead of step 1 (bindings), in registration
-order. A ``periodic()`` that raises is reported once per streak of failures and the tick carries
-on, the way a binding predicate that raises is treated: one broken sensor read must not stop the
-robot. Base exceptions (Ctrl+C) are not failures and stop the tick.
+Here a scheduler is an object a robot (or a test) makes, so a subsystem registers itself when it
+is made where a scheduler is current: inside a command or an ``async with Scheduler()`` block
+(that scheduler), in a thread with an open ``SyncScheduler`` (that one), or while an ``IvyRobot``
+is being built or run (the robot's). Anywhere else (at import time, in a test before its
+scheduler exists) it is registered explicitly, with ``register(sched)``; it may be registered
+with several schedulers (a test makes a fresh one), and ``register`` on the scheduler it chose by
+itself is a no-op, so code written for explicit registration works unchanged.
+
+``periodic()`` runs in the scheduler's tick, ahead of step 1 (bindings), in registration order.
+A ``periodic()`` that raises is reported once per streak of failures and the tick carries on, the
+way a binding predicate that raises is treated: one broken sensor read must not stop the robot.
+Base exceptions (Ctrl+C) are not failures and stop the tick.
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from typing import TYPE_CHECKING, TypeVar
 
 from ._bindings import wiring
 from ._command import check_command
-from ._errors import IvyTypeError, IvyValueError, RequirementError
+from ._current import current_target
+from ._errors import IvyTypeError, IvyValueError, RequirementError, SchedulerNotRunningError
 from ._scheduler import Scheduler
 
 if TYPE_CHECKING:
@@ -73,6 +80,13 @@ class Subsystem:
         self._default: Command | None = None
         self._schedulers: weakref.WeakSet[Scheduler] = weakref.WeakSet()
         self._failing = False
+        # The scheduler it registered with by itself at construction (an explicit register()
+        # with it is then a no-op rather than "registered twice").
+        self._auto: weakref.ref[Scheduler] | None = None
+        home = _current_home()
+        if home is not None:
+            self._register(home)
+            self._auto = weakref.ref(home)
 
     @property
     def name(self) -> str:
@@ -112,11 +126,19 @@ class Subsystem:
         """Call ``periodic()`` in every tick of ``scheduler`` and give it the default command.
 
         Returns the subsystem, so ``arm = Arm().register(sched)`` reads in one line. Registering
-        twice with one scheduler is a ``ValueError``.
+        twice with one scheduler is a ``ValueError``; registering with the scheduler it registered
+        itself with when it was made (see the module's docs) returns it unchanged.
         """
         sched = _async_scheduler(scheduler, f"{self._name}.register")
         if sched in self._schedulers:
+            auto = self._auto
+            if auto is not None and auto() is sched:
+                self._auto = None  # this call confirms the registration made at construction
+                return self
             raise IvyValueError(f"{self._name}.register: already registered with {sched!r}")
+        return self._register(sched)
+
+    def _register(self: S, sched: Scheduler) -> S:
         _periodics(sched).append(self)
         self._schedulers.add(sched)
         if self._default is not None:
@@ -142,6 +164,20 @@ class Subsystem:
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self._name!r}>"
+
+
+# Where a subsystem made outside any scheduler registers itself: the robot being built or run. Set
+# by ivy_async.robotpy.IvyRobot to a function that holds the robot weakly; None elsewhere.
+_home: Callable[[], Scheduler | None] | None = None
+
+
+def _current_home() -> Scheduler | None:
+    """The scheduler a subsystem made here and now registers with, if any."""
+    try:
+        target = current_target("Subsystem")
+    except SchedulerNotRunningError:
+        return _home() if _home is not None else None
+    return _async_scheduler(target, "Subsystem")
 
 
 def _periodics(sched: Scheduler) -> list[Subsystem]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import enum
 import inspect
 import math
@@ -184,14 +185,54 @@ def callable_name(fn: object, default: str) -> str:
     return name
 
 
+# -- where the user's code called us ---------------------------------------------------------------
+# The sync bridge runs its event loop inside the caller's own call, so the user's line is further
+# up the same stack, past the loop's frames; commands2 (registered by ivy_async.robotpy) calls a
+# wrapper from its own scheduler. Frames of these pass-through libraries are walked through.
+_PASS_THROUGH: tuple[str, ...] = (os.path.dirname(os.path.abspath(asyncio.__file__)) + os.sep,)
+_site = threading.local()
+
+
+def pass_through_frames_of(directory: str) -> None:
+    """Walk through frames of files under ``directory`` when looking for the user's line."""
+    global _PASS_THROUGH
+    directory = os.path.abspath(directory) + os.sep
+    if directory not in _PASS_THROUGH:
+        _PASS_THROUGH = (*_PASS_THROUGH, directory)
+
+
+def on_behalf_of(where: str | None) -> str | None:
+    """Name ``where`` as the user's line of what this thread schedules until the next call (with
+    the value this one returned, to restore it). Used only where the stack holds no user code
+    before a pass-through library: a binding's action in a sync tick, commands2 starting a
+    wrapper."""
+    previous: str | None = getattr(_site, "where", None)
+    _site.where = where
+    return previous
+
+
 def user_location() -> str:
-    """``file:line`` of the first caller frame outside this package (for error messages)."""
+    """``file:line`` of the first caller frame outside this package (for error messages).
+
+    User code found before any pass-through frame (asyncio's, commands2's) is the answer. Past one,
+    the place named by `on_behalf_of` wins if there is one; else the walk goes on to the
+    user's call around the pass-through code (the line that called ``SyncScheduler.schedule``).
+    """
     frame = sys._getframe(1)
+    crossed: str | None = None
     while frame is not None:
         filename = frame.f_code.co_filename
-        if not filename.startswith(_PACKAGE_DIR) or filename.startswith(_EXAMPLES_DIR):
+        if filename.startswith(_PACKAGE_DIR) and not filename.startswith(_EXAMPLES_DIR):
+            frame = frame.f_back  # type: ignore[assignment]
+            continue
+        if not filename.startswith(_PASS_THROUGH):
             break
+        if crossed is None:
+            pinned: str | None = getattr(_site, "where", None)
+            if pinned is not None:
+                return pinned
+            crossed = f"{filename}:{frame.f_lineno}"
         frame = frame.f_back  # type: ignore[assignment]
-    if frame is None:  # pragma: no cover - only when called from ivy_async itself at top level
-        return "<unknown>"
+    if frame is None:  # no user code on the stack at all (a callback from C++)
+        return crossed or "<unknown>"
     return f"{frame.f_code.co_filename}:{frame.f_lineno}"

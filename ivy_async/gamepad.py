@@ -15,7 +15,11 @@ zero-argument callables that read the *current* state when called, so they can b
 
 Feeding it: call [`Gamepad.update`][ivy_async.gamepad.Gamepad.update] with the values you read, or
 give it a *source* (a function that fills it in) and call
-[`Gamepad.poll`][ivy_async.gamepad.Gamepad.poll] once per loop. Two adapters are included, neither
+[`Gamepad.poll`][ivy_async.gamepad.Gamepad.poll] once per loop. Under
+[`IvyRobot`][ivy_async.robotpy.IvyRobot], a gamepad with a source that is made while the robot is
+being built or run (in ``__init__`` or ``robotInit``) is polled for you at the start of every
+loop. A gamepad that is read again and again but never fed (no ``poll()``, no ``update()``) logs
+one warning: its buttons would never be pressed. Two adapters are included, neither
 of which imports anything:
 [`Gamepad.from_xbox_controller`][ivy_async.gamepad.Gamepad.from_xbox_controller] for RobotPy's
 ``wpilib.XboxController`` and
@@ -25,6 +29,7 @@ joystick.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -33,6 +38,15 @@ from typing import Any
 from ._errors import IvyTypeError, IvyValueError
 
 __all__ = ("AXES", "BUTTONS", "Axis", "Gamepad", "Predicate", "PygameLayout")
+
+logger = logging.getLogger("ivy_async")
+
+# Reads of a gamepad never fed before it warns: two seconds of one binding at 50 Hz.
+_UNFED_READS = 100
+
+# Who polls a gamepad with a source made now: the robot being built or run (set by
+# ivy_async.robotpy.IvyRobot, holding the robot weakly); None elsewhere.
+_poller: Callable[[Gamepad], None] | None = None
 
 BUTTONS: tuple[str, ...] = (
     "a",
@@ -193,6 +207,9 @@ class Gamepad:
             raise IvyValueError(f"Gamepad: {sorted(overlap)} named both a button and an axis")
         self._button_predicates: dict[str, Predicate] = {}
         self._axis_objects: dict[str, Axis] = {}
+        self._unfed_reads = 0  # reads before the first poll()/update(); -1 once fed or warned
+        if source is not None and _poller is not None:
+            _poller(self)
 
     # -- feeding ---------------------------------------------------------------------------------
 
@@ -204,6 +221,7 @@ class Gamepad:
         A mapping works too (``pad.update({"a": True})``). Names not given keep their value;
         an unknown name is a ``ValueError``.
         """
+        self._unfed_reads = -1
         merged: dict[str, bool | float] = dict(values) if values else {}
         merged.update(named)
         for name, value in merged.items():
@@ -227,13 +245,45 @@ class Gamepad:
 
     def release_all(self) -> None:
         """Every button up, every axis at rest (say, when the driver station disconnects)."""
+        self._unfed_reads = -1
         self._buttons = dict.fromkeys(self._buttons, False)
         self._axes = dict.fromkeys(self._axes, 0.0)
 
     def poll(self) -> None:
-        """Read the hardware through the source given at construction (if any)."""
+        """Read the hardware through the source given at construction (if any).
+
+        Under [`IvyRobot`][ivy_async.robotpy.IvyRobot] a gamepad made in the robot is polled
+        for you, at the start of every loop.
+        """
+        self._unfed_reads = -1
         if self._source is not None:
             self._source(self)
+
+    def _read_unfed(self) -> None:
+        """A read before the gamepad was ever fed: after many, say so once."""
+        self._unfed_reads += 1
+        if self._unfed_reads < _UNFED_READS:
+            return
+        self._unfed_reads = -1
+        how = "pad.poll()" if self._source is not None else "pad.update(...) with what you read"
+        logger.warning(
+            "%r was read %d times but never fed, so no button of it is ever pressed: call %s "
+            "once per loop, before the tick (under IvyRobot, a gamepad with a source made in "
+            "__init__ or robotInit is polled for you)",
+            self,
+            _UNFED_READS,
+            how,
+        )
+
+    def _button_value(self, name: str) -> bool:
+        if self._unfed_reads >= 0:
+            self._read_unfed()
+        return self._buttons[name]
+
+    def _axis_value(self, name: str) -> float:
+        if self._unfed_reads >= 0:
+            self._read_unfed()
+        return self._axes[name]
 
     # -- reading ---------------------------------------------------------------------------------
 
@@ -258,7 +308,7 @@ class Gamepad:
             if name not in self._buttons:
                 raise self._unknown("button", name)
             found = self._button_predicates[name] = Predicate(
-                lambda: self._buttons[name], f"gamepad.{name}"
+                lambda: self._button_value(name), f"gamepad.{name}"
             )
         return found
 
@@ -269,7 +319,7 @@ class Gamepad:
         if found is None:
             if name not in self._axes:
                 raise self._unknown("axis", name)
-            found = self._axis_objects[name] = Axis(lambda: self._axes[name], name)
+            found = self._axis_objects[name] = Axis(lambda: self._axis_value(name), name)
         return found
 
     def _unknown(self, kind: str, name: str) -> IvyValueError:

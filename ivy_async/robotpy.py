@@ -29,6 +29,7 @@ tick like any built command's functions.
 
 from __future__ import annotations
 
+import os
 import weakref
 from collections.abc import Callable
 from typing import Any, ClassVar
@@ -45,12 +46,16 @@ except ModuleNotFoundError as exc:  # pragma: no cover - the robotpy extra is in
 
 import anyio
 
+from . import _subsystem, gamepad
 from ._bindings import Binding, wiring
 from ._clock import Clock
 from ._command import Command, check_command
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import IvyError, IvyTypeError
 from ._run import Run
+from ._scheduler import Scheduler
+from ._validate import on_behalf_of, pass_through_frames_of, user_location
+from .gamepad import Gamepad
 from .sync import SyncScheduler
 
 __all__ = (
@@ -63,6 +68,9 @@ __all__ = (
 )
 
 _IGNORING_DISABLE: weakref.WeakSet[Command] = weakref.WeakSet()
+
+# commands2 calls a wrapper's initialize() from its own scheduler: the user's line is past it.
+pass_through_frames_of(os.path.dirname(os.path.abspath(commands2.__file__)))
 
 
 # -- running when disabled -------------------------------------------------------------------------
@@ -206,12 +214,17 @@ class _IvyCommand(commands2.Command):
         self.scheduler = scheduler
         self.run: Run | None = None
         self._started_it = False
+        self._made_at = user_location()  # its runs are "scheduled at" the as_commands2 call
         self.setName(cmd.name)
         self.addRequirements(*(r for r in cmd.requires if isinstance(r, commands2.Subsystem)))
 
     def initialize(self) -> None:
         self._started_it = self.scheduler.run_of(self.ivy_command) is None
-        self.run = self.scheduler.schedule(self.ivy_command)
+        outer = on_behalf_of(self._made_at)
+        try:
+            self.run = self.scheduler.schedule(self.ivy_command)
+        finally:
+            on_behalf_of(outer)
 
     def isFinished(self) -> bool:
         return self.run is None or self.run.done
@@ -274,34 +287,40 @@ class FPGAClock:
         await anyio.sleep(max(0.0, deadline - self.now()))
 
 
-_NOT_YET = (
-    "IvyRobot.scheduler exists once the robot loop starts: make commands, bindings and defaults "
-    "in robotInit() (it runs in the robot loop's thread, where the scheduler lives), not in "
-    "__init__"
-)
-
-
 class IvyRobot(wpilib.TimedRobot):
     """A ``TimedRobot`` whose commands run on ivy_async: ``self.scheduler`` is ticked every loop.
 
     ::
 
         class Robot(IvyRobot):
-            def robotInit(self) -> None:
-                self.arm = Arm()
-                self.scheduler.set_default(self.arm, hold_arm)
-                self.scheduler.bind(self.gamepad.a).rise(raise_arm)
+            def __init__(self) -> None:
+                super().__init__()
+                self.arm = Arm()                      # an ivy Subsystem registers itself here
+                self.pad = Gamepad.from_xbox_controller(wpilib.XboxController(0))  # polled for you
+                self.arm.set_default(hold_arm)
+                self.scheduler.bind(self.pad.a).rise(raise_arm)
                 self.autonomous_mode.rise_to_fall(auto_routine)   # through autonomous
 
     What it wires, once per loop, in this order:
 
     1. your ``robotPeriodic()`` and the mode's ``...Init``/``...Periodic`` (WPILib calls them);
-    2. commands2's ``CommandScheduler.run()`` (unless ``uses_commands2 = False``): commands2
+    2. every [`Gamepad`][ivy_async.gamepad.Gamepad] with a source made while the robot is built
+       or runs is polled;
+    3. commands2's ``CommandScheduler.run()`` (unless ``uses_commands2 = False``): commands2
        subsystems' ``periodic()``, its triggers, its commands;
-    3. ``self.scheduler.tick()``: ivy subsystems' ``periodic()``, bindings, defaults, commands.
+    4. ``self.scheduler.tick()``: ivy subsystems' ``periodic()``, bindings, defaults, commands.
 
     Like commands2's ``TimedCommandRobot``, the tick runs as a ``TimedRobot`` periodic callback
     5 ms after ``robotPeriodic``, so it does not depend on your overrides calling ``super()``.
+    The robot ticks its scheduler itself: a ``self.scheduler.tick()`` of yours raises, rather
+    than running every command twice per loop.
+
+    ``self.scheduler`` works from the constructor on (WPILib's advice is to set a robot up in
+    ``__init__``; ``robotInit`` works too): bindings, defaults and subsystems made there are
+    kept, and the scheduler starts in the robot loop's own thread when the loop starts (so
+    scheduling a command waits for ``robotInit`` or a mode's ``...Init``). An ivy
+    [`Subsystem`][ivy_async.Subsystem] made while the robot is being built or runs registers
+    itself with its scheduler, as commands2 subsystems do.
 
     Disabled: on the first tick of a disabled robot every live run ends (its end hooks stop the
     motors), queued and suspended runs included. While the robot stays disabled no default is
@@ -310,10 +329,12 @@ class IvyRobot(wpilib.TimedRobot):
     [`ignoring_disable`][ivy_async.robotpy.ignoring_disable] (or wrapped commands2 commands that
     run when disabled) are left alone. Nothing resumes on enabling.
 
-    The scheduler is made when the robot loop starts and closed when it ends (every run ends with
-    its hooks); options: ``clock`` (default [`FPGAClock`][ivy_async.robotpy.FPGAClock]),
-    ``hook_timeout``, ``propagate_failures``, as for
-    [`SyncScheduler`][ivy_async.sync.SyncScheduler].
+    The scheduler is closed when the robot loop ends (every run ends with its hooks); options:
+    ``clock`` (default [`FPGAClock`][ivy_async.robotpy.FPGAClock]), ``hook_timeout``,
+    ``propagate_failures``, as for [`SyncScheduler`][ivy_async.sync.SyncScheduler]. The
+    scheduler and everything it wired reach back to the robot only weakly: a finished robot is
+    freed, with its subsystems and their hardware handles (the next test's robot can open the
+    same channels).
     """
 
     uses_commands2: ClassVar[bool] = True
@@ -338,15 +359,27 @@ class IvyRobot(wpilib.TimedRobot):
             "hook_timeout": hook_timeout,
             "propagate_failures": propagate_failures,
         }
-        self._ivy_scheduler: SyncScheduler | None = None
+        sched = self._ivy_scheduler = SyncScheduler._unstarted(**self._ivy_options)
+        sched._ticked_by = f"{type(self).__name__} (an IvyRobot)"
         self._mode_bindings: dict[str, Binding] = {}
-        self.addPeriodic(self._ivy_loop, period, self.scheduler_offset)
+        self._gamepads: list[Gamepad] = []
+        # Everything that the scheduler and WPILib keep reaches the robot weakly: the periodic
+        # callback is held by the C++ TimedRobot, a reference that the garbage collector
+        # cannot see through, so a strong one would keep a finished robot alive for ever.
+        me = weakref.ref(self)
+        wired = wiring(sched.scheduler)
+        wired.defaults_paused = wpilib.DriverStation.isDisabled
+        wired.after_defaults.append(_weakly(me, IvyRobot._disabled_gate))
+        self.addPeriodic(_weakly(me, IvyRobot._ivy_loop), period, self.scheduler_offset)
+        _enter_home(me)
 
     @property
     def scheduler(self) -> SyncScheduler:
-        """The robot's [`SyncScheduler`][ivy_async.sync.SyncScheduler], from the loop's start."""
-        if self._ivy_scheduler is None:
-            raise IvyError(_NOT_YET)
+        """The robot's [`SyncScheduler`][ivy_async.sync.SyncScheduler], from ``__init__`` on.
+
+        Bind, set defaults and register subsystems from the constructor on; schedule once the
+        loop runs (``robotInit``, a mode's ``...Init``, your commands). The robot ticks it.
+        """
         return self._ivy_scheduler
 
     # -- mode bindings ---------------------------------------------------------------------------
@@ -361,51 +394,97 @@ class IvyRobot(wpilib.TimedRobot):
     def autonomous_mode(self) -> Binding:
         """A binding true while autonomous is enabled: ``.rise_to_fall(auto)`` runs ``auto`` for
         the length of autonomous (ended when teleop starts or the robot is disabled)."""
-        return self._mode("autonomous", self.isAutonomousEnabled)
+        return self._mode("autonomous", wpilib.DriverStation.isAutonomousEnabled)
 
     @property
     def teleop_mode(self) -> Binding:
         """A binding true while teleop is enabled (``.rise(cmd)`` is a ``teleopInit`` command)."""
-        return self._mode("teleop", self.isTeleopEnabled)
+        return self._mode("teleop", wpilib.DriverStation.isTeleopEnabled)
 
     @property
     def test_mode(self) -> Binding:
         """A binding true while test mode is enabled."""
-        return self._mode("test", self.isTestEnabled)
+        return self._mode("test", wpilib.DriverStation.isTestEnabled)
 
     @property
     def disabled_mode(self) -> Binding:
         """A binding true while the robot is disabled; what it schedules must be made by
         [`ignoring_disable`][ivy_async.robotpy.ignoring_disable], or it ends before it begins."""
-        return self._mode("disabled", self.isDisabled)
+        return self._mode("disabled", wpilib.DriverStation.isDisabled)
 
     # -- the loop --------------------------------------------------------------------------------
 
     def startCompetition(self) -> None:
-        self._ivy_scheduler = SyncScheduler(**self._ivy_options)  # type: ignore[arg-type]
-        wired = wiring(self._ivy_scheduler.scheduler)
-        wired.defaults_paused = self.isDisabled
-        wired.after_defaults.append(self._disabled_gate)
+        sched = self._ivy_scheduler
+        sched._start()  # in the robot loop's thread, which runs every command from now on
         try:
             super().startCompetition()
         finally:
             # The loop is over: every command ends, and its end hook stops its motors.
-            self._ivy_scheduler.close()
+            _leave_home(self)
+            sched.close()
 
     def robotInit(self) -> None:
-        """Robot-wide setup; ``self.scheduler`` exists here. Override it (no ``super()`` needed)."""
+        """Robot-wide setup, once the loop runs (``__init__`` works as well). Override it (no
+        ``super()`` needed)."""
 
     def _ivy_loop(self) -> None:
+        for pad in self._gamepads:
+            pad.poll()
         if self.uses_commands2:
             commands2.CommandScheduler.getInstance().run()
-        self.scheduler.tick()
+        self._ivy_scheduler._tick()
 
     def _disabled_gate(self) -> None:
-        if not self.isDisabled():
+        if not wpilib.DriverStation.isDisabled():
             return
-        snapshot = self.scheduler.scheduler.snapshot()
+        sched = self._ivy_scheduler.scheduler
+        snapshot = sched.snapshot()
         # Waiting runs first, so that ending a holder starts or resumes none of them.
         for entry in (*snapshot.queued, *snapshot.suspended, *snapshot.running):
             run = entry.run
             if run is not None and not run.done and run.command not in _IGNORING_DISABLE:
-                self.scheduler.scheduler.cancel(run)
+                sched.cancel(run)
+
+
+def _weakly(ref: weakref.ref[IvyRobot], method: Callable[[IvyRobot], None]) -> Callable[[], None]:
+    """``method(robot)`` while the robot lives; nothing once it is gone."""
+
+    def call() -> None:
+        robot = ref()
+        if robot is not None:
+            method(robot)
+
+    return call
+
+
+# -- the robot being built or run: where new subsystems register and new gamepads are polled ------
+
+_home_robot: weakref.ref[IvyRobot] | None = None
+
+
+def _enter_home(ref: weakref.ref[IvyRobot]) -> None:
+    global _home_robot
+    _home_robot = ref
+
+    def scheduler() -> Scheduler | None:
+        robot = ref()
+        if robot is None or robot._ivy_scheduler.closed:
+            return None
+        return robot._ivy_scheduler.scheduler
+
+    def poll(pad: Gamepad) -> None:
+        robot = ref()
+        if robot is not None and not robot._ivy_scheduler.closed:
+            robot._gamepads.append(pad)
+
+    _subsystem._home = scheduler
+    gamepad._poller = poll
+
+
+def _leave_home(robot: IvyRobot) -> None:
+    global _home_robot
+    if _home_robot is not None and _home_robot() is robot:
+        _home_robot = None
+        _subsystem._home = None
+        gamepad._poller = None

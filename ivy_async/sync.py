@@ -42,10 +42,12 @@ no count is left half-updated and the shutdown cannot hang.
 from __future__ import annotations
 
 import asyncio
+import atexit
 import contextvars
 import logging
 import signal
 import threading
+import weakref
 from collections.abc import Callable, Coroutine, Hashable
 from types import FrameType
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
@@ -99,21 +101,44 @@ class SyncScheduler(ClosedOnExit):
         stall_threshold: float | Literal["auto"] | None = "auto",
         stall_action: Literal["report", "fail"] = "report",
     ) -> None:
+        self._prepare(
+            Scheduler(
+                period=None,
+                clock=clock,
+                hook_timeout=hook_timeout,
+                propagate_failures=propagate_failures,
+                stall_threshold=stall_threshold,
+                stall_action=stall_action,
+            )
+        )
+        self._start()
+
+    @classmethod
+    def _unstarted(cls, **options: Any) -> SyncScheduler:
+        """A scheduler that takes bindings, defaults and subsystems now and starts (opens its
+        loop in the calling thread) at `_start`: a robot's, made in ``__init__``, started by
+        the robot loop's thread."""
+        self = cls.__new__(cls)
+        self._prepare(Scheduler(period=None, **options))
+        return self
+
+    def _prepare(self, sched: Scheduler) -> None:
         if in_async_code():
             raise IvyError(
                 "SyncScheduler is for synchronous code; in async code use "
                 "`async with Scheduler(...) as sched:` and `await sched.tick()`"
             )
         self._thread = threading.get_ident()
-        self._sched = Scheduler(
-            period=None,
-            clock=clock,
-            hook_timeout=hook_timeout,
-            propagate_failures=propagate_failures,
-            stall_threshold=stall_threshold,
-            stall_action=stall_action,
-        )
+        self._sched = sched
         self._closed = False
+        self._started = False
+        self._ticked_by: str | None = None  # a robot loop that ticks this one itself
+        self._token: contextvars.Token[tuple[Target, int] | None] | None = None
+        self._sigint_installed = False
+
+    def _start(self) -> None:
+        """Open the event loop and the scheduler inside, in (and for) the calling thread."""
+        self._thread = threading.get_ident()
         self._loop = asyncio.new_event_loop()
         try:
             self._stop: asyncio.Future[None] = self._loop.create_future()
@@ -123,11 +148,10 @@ class SyncScheduler(ClosedOnExit):
         except BaseException:
             self._loop.close()
             raise
+        self._started = True
         opened(self)
-        self._token: contextvars.Token[tuple[Target, int] | None] | None = sync_var.set(
-            (self, self._thread)
-        )
-        self._sigint_installed = False
+        _OPEN[id(self)] = self
+        self._token = sync_var.set((self, self._thread))
         if (
             threading.current_thread() is threading.main_thread()
             and signal.getsignal(signal.SIGINT) is signal.default_int_handler
@@ -157,9 +181,19 @@ class SyncScheduler(ClosedOnExit):
         if self._closed:
             raise SchedulerNotRunningError(f"SyncScheduler.{what}: the scheduler is closed")
 
+    def _check_started(self, what: str) -> None:
+        self._check(what)
+        if not self._started:
+            raise SchedulerNotRunningError(
+                f"SyncScheduler.{what}: the robot loop has not started yet; here (in the "
+                "robot's __init__) bind commands to buttons or modes and set defaults "
+                "(self.autonomous_mode.rise_to_fall(auto)), and schedule from robotInit() or a "
+                "mode's ...Init() on"
+            )
+
     def _in_loop(self) -> bool:
         """True when called from a command body or hook (the loop is running right now)."""
-        return self._loop.is_running()
+        return self._started and self._loop.is_running()
 
     def _run(self, what: str, coro: Coroutine[Any, Any, T]) -> T:
         if self._in_loop():
@@ -217,25 +251,39 @@ class SyncScheduler(ClosedOnExit):
         return self._sched.time
 
     def tick(self) -> None:
-        """Run one tick (bindings, defaults, every run due) and return when it is over."""
-        self._check("tick")
+        """Run one tick (bindings, defaults, every run due) and return when it is over.
+
+        The scheduler of an [`IvyRobot`][ivy_async.robotpy.IvyRobot] is ticked by the robot
+        loop, once per loop: calling ``tick()`` on it raises (a second tick would run every
+        command twice as fast).
+        """
+        if self._ticked_by is not None:
+            raise IvyError(
+                f"SyncScheduler.tick: {self._ticked_by} already ticks this scheduler once per "
+                "robot loop (after robotPeriodic); a second tick() in the same loop would run "
+                "every command twice per loop: remove your own scheduler.tick() call"
+            )
+        self._tick()
+
+    def _tick(self) -> None:
+        self._check_started("tick")
         self._run("tick", self._sched.tick())
 
     def settle(self) -> None:
         """Let every effect of the calls made so far take effect (see ``Scheduler.settle``)."""
-        self._check("settle")
+        self._check_started("settle")
         self._run("settle", self._sched.settle())
 
     def schedule(self, cmd: Command) -> Run:
         """Schedule ``cmd``; returns once its start segment ran and displaced runs ended."""
-        self._check("schedule")
+        self._check_started(f"schedule({getattr(cmd, 'name', cmd)!r})")
         if self._in_loop():
             return self._sched.schedule(cmd)
         return self._call(self._then_settle(lambda: self._sched.schedule(cmd)))
 
     def cancel(self, target: Command | Run) -> None:
         """End a command's live run (or the given run); returns once its end hook returned."""
-        self._check("cancel")
+        self._check_started("cancel")
         if self._in_loop():
             self._sched.cancel(target)
             return
@@ -243,7 +291,7 @@ class SyncScheduler(ClosedOnExit):
 
     def cancel_all(self) -> None:
         """End every live run (no waiter starts because of it); returns once they all ended."""
-        self._check("cancel_all")
+        self._check_started("cancel_all")
         if self._in_loop():
             self._sched.cancel_all()
             return
@@ -320,6 +368,9 @@ class SyncScheduler(ClosedOnExit):
         if self._in_loop():
             raise IvyError("SyncScheduler.close() called from inside a command")
         self._closed = True
+        if not self._started:
+            return  # nothing ran: no loop to close
+        _OPEN.pop(id(self), None)
         loop = self._loop
         try:
             self._stop.set_result(None)
@@ -360,9 +411,27 @@ class SyncScheduler(ClosedOnExit):
             logger.exception("SyncScheduler.close() failed while %s propagated", type(exc))
 
     def __repr__(self) -> str:
-        state = "closed" if self._closed else "open"
+        state = "closed" if self._closed else "open" if self._started else "not started"
         return f"<SyncScheduler {state} time={self.time:g}>"
 
 
 def _raise_keyboard_interrupt() -> None:
     raise KeyboardInterrupt
+
+
+# Every open SyncScheduler, weakly, in the order they opened: at interpreter exit (after Ctrl+C in
+# a loop that used neither `with` nor try/finally, say) each one still open is closed, so every
+# run ends with its end hooks and the motors stop.
+_OPEN: weakref.WeakValueDictionary[int, SyncScheduler] = weakref.WeakValueDictionary()
+
+
+@atexit.register
+def _close_open_schedulers() -> None:
+    here = threading.get_ident()
+    for sched in reversed(list(_OPEN.values())):
+        if sched._closed or sched._thread != here or sched._in_loop():
+            continue  # another thread's (that thread may still be running it)
+        try:
+            sched.close()
+        except BaseException:  # exiting anyway: report it, close the others
+            logger.exception("closing %r at interpreter exit failed", sched)

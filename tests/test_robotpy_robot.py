@@ -95,25 +95,40 @@ def robot_with(setup: Callable[[IvyRobot], None]) -> type[IvyRobot]:
     return Robot
 
 
-def test_the_scheduler_exists_once_the_robot_loop_starts() -> None:
-    # (A TimedRobot that is made but never run lingers and stalls stepTiming: so this one runs.)
-    errors: list[IvyError] = []
+def test_the_scheduler_works_in_the_constructor_and_starts_with_the_loop() -> None:
+    log: list[object] = []
+    pressed = {"a": False}
+    errors: list[Exception] = []
 
     class Robot(IvyRobot):
-        def __init__(self) -> None:
+        def __init__(self) -> None:  # (a TimedRobot made but never run stalls stepTiming)
             super().__init__()
+            self.arm = Subsystem(name="arm")  # registers itself with the robot's scheduler
+            self.arm.set_default(forever("hold", log, self.arm))
+            self.scheduler.bind(lambda: pressed["a"]).rise(forever("raise", log, self.arm))
             try:
-                self.scheduler  # noqa: B018
+                self.scheduler.schedule(forever("too early", log))
             except IvyError as exc:
                 errors.append(exc)
 
         def disabledPeriodic(self) -> None:
             pass
 
+        def teleopPeriodic(self) -> None:
+            pass
+
     with running(Robot) as robot:
         assert not robot.scheduler.closed
+        set_mode(enabled=True)
+        loops(1)
+        assert log == ["hold start"]
+        pressed["a"] = True
+        loops(1)
+        assert log[-1] == "raise start"
     assert len(errors) == 1
-    assert str(errors[0]).startswith("IvyRobot.scheduler exists once the robot loop starts")
+    assert str(errors[0]).startswith(
+        "SyncScheduler.schedule('too early'): the robot loop has not started yet"
+    )
 
 
 def test_disabling_ends_every_run_with_its_hooks() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import gc
 import logging
 import weakref
+from typing import Any
 
 import anyio
 import anyio.lowlevel
@@ -33,7 +34,7 @@ def _holds(requirement: object, name: str) -> Command:
     return Command(body, name=name, requires=requirement)
 
 
-def _collected(ref: weakref.ref[object]) -> bool:
+def _collected(ref: weakref.ref[Any]) -> bool:
     gc.collect()
     return ref() is None
 
@@ -63,7 +64,7 @@ def test_a_closed_sync_scheduler_with_bindings_and_defaults_is_freed(
     inner = weakref.ref(sched.scheduler)
     del sched, run
     assert _collected(ref)
-    assert _collected(inner)  # type: ignore[arg-type]
+    assert _collected(inner)
 
 
 def test_fifty_closed_schedulers_leave_nothing_behind() -> None:
@@ -106,7 +107,7 @@ async def test_a_closed_async_scheduler_with_bindings_and_defaults_is_freed(
     # the block's context (where the scheduler was current): let the loop run it.
     for _ in range(3):
         await anyio.lowlevel.checkpoint()
-    assert _collected(ref)  # type: ignore[arg-type]
+    assert _collected(ref)
 
 
 def test_a_scheduler_stays_alive_while_it_is_used() -> None:
@@ -114,7 +115,12 @@ def test_a_scheduler_stays_alive_while_it_is_used() -> None:
     sched = SyncScheduler(clock=VirtualClock())
     try:
         seen: list[int] = []
-        sched.bind(lambda: seen.append(1) or False)
+
+        def pressed() -> bool:
+            seen.append(1)
+            return False
+
+        sched.bind(pressed)
         gc.collect()
         sched.tick()
         sched.tick()

@@ -341,3 +341,36 @@ def test_poll_without_a_source_changes_nothing() -> None:
     pad.update(a=True)
     pad.poll()
     assert pad.pressed("a")
+
+
+def test_a_gamepad_read_but_never_fed_warns_once(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from ivy_async.gamepad import _UNFED_READS
+
+    pad = Gamepad(source=lambda pad: None)
+    a = pad.a
+    with caplog.at_level(logging.WARNING, logger="ivy_async"):
+        for _ in range(3 * _UNFED_READS):
+            a()
+    warnings = [r.getMessage() for r in caplog.records]
+    assert len(warnings) == 1
+    assert "never fed" in warnings[0]
+    assert "call pad.poll() once per loop" in warnings[0]
+
+
+def test_a_gamepad_that_is_fed_never_warns(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from ivy_async.gamepad import _UNFED_READS
+
+    polled = Gamepad(source=lambda pad: pad.update(a=True))
+    updated = Gamepad()
+    with caplog.at_level(logging.WARNING, logger="ivy_async"):
+        polled.poll()
+        updated.update(left_y=0.5)
+        for _ in range(2 * _UNFED_READS):
+            polled.a()
+            updated.axis("left_y")()
+    assert caplog.records == []
+    assert polled.a()

@@ -8,6 +8,7 @@ own ``CommandScheduler`` (the simulated driver station enabled) and a ``SyncSche
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -456,3 +457,35 @@ def test_a_commands2_subsystem_is_labelled_by_its_registered_name() -> None:
     elevator = Elevator()
     elevator.setName("Left elevator")
     assert requirement_label(elevator) == "Left elevator"
+
+
+def test_a_run_commands2_starts_is_scheduled_at_the_as_commands2_call(
+    sync: SyncScheduler,
+) -> None:
+    log: list[object] = []
+    cmd = counting(log)
+    pressed = {"a": False}
+    Trigger(lambda: pressed["a"]).onTrue(as_commands2(cmd, sync))
+    line = sys._getframe().f_lineno - 1
+    pressed["a"] = True
+    loop(sync)
+    run = sync.run_of(cmd)
+    assert run is not None
+    assert run.scheduled_at == f"{__file__}:{line}"
+
+
+@pytest.mark.anyio
+async def test_a_failing_from_commands2_run_names_the_users_lines(
+    sched: Scheduler, caplog: pytest.LogCaptureFixture
+) -> None:
+    recorder = Recorder(Arm())
+    recorder.fail_at = 1
+    wrapped = from_commands2(recorder)
+    made = f"{__file__}:{sys._getframe().f_lineno - 1}"
+    with caplog.at_level(logging.ERROR, logger="ivy_async"):
+        run = sched.schedule(wrapped)
+        scheduled = f"{__file__}:{sys._getframe().f_lineno - 1}"
+        await sched.tick()
+    assert run.state is RunState.FAILED
+    (record,) = [r for r in caplog.records if "failed" in r.getMessage()]
+    assert f"(scheduled at {scheduled}, created at {made})" in record.getMessage()

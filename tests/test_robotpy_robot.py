@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -331,3 +333,122 @@ def test_teleop_and_disabled_mode_bindings_follow_the_driver_station() -> None:
         assert not robot.scheduler.is_scheduled(driver_feedback)
         assert robot.scheduler.is_scheduled(park_leds)
     assert "never start" not in log
+
+
+def test_a_finished_robot_is_freed_with_its_scheduler() -> None:
+    import gc
+    import weakref
+
+    from ivy_async.robotpy import as_commands2
+
+    log: list[object] = []
+
+    class Arm(commands2.Subsystem):
+        pass
+
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            self.arm = Arm()
+            self.ivy_arm = Subsystem(name="ivy arm")
+            self.ivy_arm.set_default(forever("hold", log, self.ivy_arm))
+            self.scheduler.bind(self.isEnabled).rise(forever("enabled", log, "leds"))
+            self.teleop_mode.rise_to_fall(forever("teleop", log, "rumble"))
+            commands2.button.Trigger(self.isEnabled).onTrue(
+                as_commands2(forever("wrapped", log, self.arm), self.scheduler)
+            )
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+        def teleopPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot:
+        set_mode(enabled=True)
+        loops(3)
+        assert {"hold start", "enabled start", "teleop start", "wrapped start"} <= set(log)
+        refs: list[weakref.ref[Any]] = [
+            weakref.ref(robot),
+            weakref.ref(robot.scheduler),
+            weakref.ref(robot.ivy_arm),  # type: ignore[attr-defined]
+        ]
+    del robot
+    commands2.CommandScheduler.resetInstance()  # (commands2's singleton keeps its subsystems)
+    gc.collect()
+    assert [ref() for ref in refs] == [None, None, None]
+
+
+def test_a_gamepad_made_in_the_robot_is_polled_every_loop() -> None:
+    from ivy_async.gamepad import Gamepad
+
+    reads: list[int] = []
+    log: list[object] = []
+
+    def source(pad: Gamepad) -> None:
+        reads.append(1)
+        pad.update(a=len(reads) >= 3)
+
+    class Robot(IvyRobot):
+        def __init__(self) -> None:
+            super().__init__()
+            self.pad = Gamepad(source=source)
+            self.scheduler.bind(self.pad.a).rise(ignoring_disable(forever("a", log, "leds")))
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot):
+        loops(3)
+        assert len(reads) >= 3  # (the first loop ran before this block)
+        assert log == ["a start"]
+    outside = Gamepad(source=source)  # made after the match: nobody polls it for you
+    count = len(reads)
+    loops(2)
+    assert len(reads) == count
+    assert not outside.pressed("a")
+
+
+def test_ticking_the_robots_scheduler_yourself_raises_and_says_what_to_do() -> None:
+    errors: list[Exception] = []
+
+    class Robot(IvyRobot):
+        def robotPeriodic(self) -> None:
+            try:
+                self.scheduler.tick()  # the habit of a plain TimedRobot + SyncScheduler
+            except IvyError as exc:
+                errors.append(exc)
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot:
+        before = robot.scheduler.statistics().ticks.count
+        loops(3)
+        assert robot.scheduler.statistics().ticks.count - before == 3  # one tick per loop
+    assert errors
+    assert str(errors[0]).startswith(
+        "SyncScheduler.tick: Robot (an IvyRobot) already ticks this scheduler once per robot loop"
+    )
+    assert "remove your own scheduler.tick() call" in str(errors[0])
+
+
+def test_a_run_a_binding_starts_is_scheduled_at_the_line_that_bound_it() -> None:
+    pressed = {"a": False}
+    cmd = ignoring_disable(forever("bound", [], "leds"))
+
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            self.scheduler.bind(lambda: pressed["a"]).rise(cmd)  # (the line named)
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot:
+        pressed["a"] = True
+        loops(2)
+        run = robot.scheduler.run_of(cmd)
+        assert run is not None
+        assert "test_robotpy_robot.py:" in run.scheduled_at
+        line = int(run.scheduled_at.rpartition(":")[2])
+        source = Path(__file__).read_text(encoding="utf-8").splitlines()[line - 1]
+        assert "(the line named)" in source

@@ -169,3 +169,50 @@ def test_a_subsystem_works_with_the_sync_bridge() -> None:
         sync.tick()
         assert arm.angle == 5.0
         assert sync.holder(arm) is not None
+
+
+async def test_a_subsystem_made_while_a_scheduler_runs_registers_itself(
+    sched: Scheduler,
+) -> None:
+    made: list[Arm] = []
+
+    @command
+    async def build(ctx: Context) -> None:
+        made.append(Arm(name="made in a command"))
+
+    sched.schedule(build)
+    await sched.settle()
+    await sched.tick()
+    assert made[0].periodics == 1  # registered with the scheduler of the command
+    made[0].set_default(holds(made[0]))
+    await sched.tick()
+    assert sched.holder(made[0]) is not None
+
+
+async def test_registering_with_the_scheduler_it_chose_is_a_no_op(sched: Scheduler) -> None:
+    @command
+    async def build(ctx: Context) -> None:
+        arm = Arm(name="arm").register(ctx.scheduler)  # code written for explicit registration
+        with pytest.raises(IvyValueError, match=r"^arm\.register: already registered"):
+            arm.register(ctx.scheduler)
+        built.append(arm)
+
+    built: list[Arm] = []
+    sched.schedule(build)
+    await sched.settle()
+    await sched.tick()
+    assert built[0].periodics == 1  # once per tick, not twice
+
+
+def test_a_subsystem_made_in_a_thread_with_an_open_sync_scheduler_registers_itself() -> None:
+    with SyncScheduler(clock=VirtualClock()) as sync:
+        arm = Arm()
+        sync.tick()
+        assert arm.periodics == 1
+    outside = Arm()  # no scheduler open here: register() it yourself
+    with SyncScheduler(clock=VirtualClock()) as sync:
+        sync.tick()
+        assert outside.periodics == 0
+        outside.register(sync)
+        sync.tick()
+        assert outside.periodics == 1

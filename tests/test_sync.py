@@ -464,3 +464,91 @@ def test_repr_and_properties(sync: SyncScheduler, clock: VirtualClock) -> None:
     assert sync.holder("arm") is None
     sync.close()
     assert repr(sync) == "<SyncScheduler closed time=1.5>"
+
+
+# -- where a failure points ------------------------------------------------------------------------
+
+
+def test_a_failure_under_the_bridge_names_the_users_line_not_asyncio(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    async def broken(ctx: Context) -> None:
+        await ctx.tick()
+        raise RuntimeError("encoder unplugged")
+
+    cmd = Command(broken, name="broken")
+    with SyncScheduler(clock=VirtualClock()) as sync, caplog.at_level(logging.ERROR):
+        run = sync.schedule(cmd)  # the line the failure must name
+        line = sys._getframe().f_lineno - 1
+        sync.tick()
+        assert run.state is RunState.FAILED
+        assert run.scheduled_at == f"{__file__}:{line}"
+    (record,) = [r for r in caplog.records if "command 'broken' failed" in r.getMessage()]
+    assert f"scheduled at {__file__}:{line}" in record.getMessage()
+    assert "asyncio" not in record.getMessage()
+
+
+def test_a_default_and_a_binding_schedule_at_the_lines_that_made_them() -> None:
+    async def hold(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    default = Command(hold, name="default", requires="arm")
+    bound = Command(hold, name="bound", requires="intake")
+    with SyncScheduler(clock=VirtualClock()) as sync:
+        sync.set_default("arm", default)
+        default_line = sys._getframe().f_lineno - 1
+        sync.bind(lambda: True).rise(bound)
+        bound_line = sys._getframe().f_lineno - 1
+        sync.tick()
+        assert sync.run_of(default).scheduled_at == f"{__file__}:{default_line}"  # type: ignore[union-attr]
+        assert sync.run_of(bound).scheduled_at == f"{__file__}:{bound_line}"  # type: ignore[union-attr]
+
+
+# -- Ctrl+C between ticks, without `with` ----------------------------------------------------------
+
+_UNGUARDED_LOOP = """
+import sys, time
+from ivy_async import Command, Context
+from ivy_async.sync import SyncScheduler
+
+async def drive(ctx: Context) -> None:
+    while True:
+        await ctx.tick()
+
+def stop(condition: object) -> None:
+    print("motor stopped:", condition, flush=True)
+
+sched = SyncScheduler()                     # no `with`, no try/finally
+sched.schedule(Command(drive, name="drive", on_end=stop))
+sched.tick()
+print("ready", flush=True)
+while True:
+    time.sleep(30)                          # where Ctrl+C lands: the user's own sleep
+    sched.tick()
+"""
+
+
+def test_ctrl_c_in_the_users_sleep_still_runs_every_end_hook(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+
+    script = tmp_path / "robot.py"
+    script.write_text(_UNGUARDED_LOOP, encoding="utf-8")
+    child = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert child.stdout is not None
+        assert child.stdout.readline() == "ready\n"
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.communicate()
+    assert "KeyboardInterrupt" in err
+    assert out == "motor stopped: EndCondition.INTERRUPTED\n", err

@@ -489,3 +489,39 @@ async def test_a_failing_from_commands2_run_names_the_users_lines(
     assert run.state is RunState.FAILED
     (record,) = [r for r in caplog.records if "failed" in r.getMessage()]
     assert f"(scheduled at {scheduled}, created at {made})" in record.getMessage()
+
+
+def test_a_tick_first_loop_executes_as_often_as_commands2_from_the_first_loop(
+    sync: SyncScheduler,
+) -> None:
+    # The porting guide's execute() mapping: a run started in a loop runs its start segment and,
+    # in that loop's tick, its next slice. A loop body that ends with `await ctx.tick()` so runs
+    # twice in the first loop; one that begins with it runs once per loop, like execute().
+    counts = {"commands2": 0, "tick last": 0, "tick first": 0}
+
+    class Execute(commands2.Command):
+        def execute(self) -> None:
+            counts["commands2"] += 1
+
+    async def tick_last(ctx: Context) -> None:
+        while True:
+            counts["tick last"] += 1
+            await ctx.tick()
+
+    async def tick_first(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+            counts["tick first"] += 1
+
+    pressed = {"a": False}
+    trigger = Trigger(lambda: pressed["a"])
+    trigger.onTrue(Execute())
+    trigger.onTrue(as_commands2(Command(tick_last, name="tick last"), sync))
+    trigger.onTrue(as_commands2(Command(tick_first, name="tick first"), sync))
+    loop(sync)
+    pressed["a"] = True
+    loop(sync)
+    assert counts == {"commands2": 1, "tick last": 2, "tick first": 1}
+    for _ in range(3):
+        loop(sync)
+    assert counts == {"commands2": 4, "tick last": 5, "tick first": 4}

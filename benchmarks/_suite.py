@@ -546,6 +546,22 @@ def _robotpy(s: _Setup) -> Iterator[Row]:
             target="report the ratio",
             note=f"the same under await sched.tick(): {wrap.ivy_async_us:.2f} µs",
         )
+    from .bench_robotpy import measure_idle
+
+    idle = measure_idle(ticks=s.cfg.ticks * 5, rounds=s.cfg.rounds)
+    yield Row(
+        group="robotpy interop",
+        name=f"idle robot ({idle.subsystems} subsystems, {idle.bindings} bindings), "
+        "SyncScheduler.tick()",
+        backend="asyncio",
+        value=idle.ivy_us,
+        unit="µs/tick",
+        peer="commands2 run()",
+        peer_value=idle.commands2_us,
+        target="below commands2",
+        note=f"nothing registered: {idle.bare_us:.2f} µs; under await sched.tick(): "
+        f"{idle.async_us:.2f} µs",
+    )
 
 
 def select_groups(spec: str | None) -> list[str]:

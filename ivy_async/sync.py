@@ -46,6 +46,7 @@ import atexit
 import contextvars
 import logging
 import signal
+import sys
 import threading
 import weakref
 from collections.abc import Callable, Coroutine, Hashable
@@ -207,11 +208,37 @@ class SyncScheduler(ClosedOnExit):
     def _call(self, coro: Coroutine[Any, Any, T]) -> T:
         task = self._loop.create_task(coro)
         try:
-            return self._loop.run_until_complete(task)
+            return self._complete(task)
         except BaseException as exc:
             if not isinstance(exc, Exception):
                 self._stop_on(exc, task)
             raise
+
+    def _complete(self, task: asyncio.Task[T]) -> T:
+        """``run_until_complete(task)``, with less of its ceremony: a tick with nothing to do is
+        mostly this call's cost, and ``run_until_complete`` spends a third of it on a done
+        callback that stops the loop one turn later and on setting the loop up as running.
+        Here the loop turns until the task is done and stops at once; it is marked running (and
+        its async-generator hooks installed) for just as long, as ``run_forever`` would."""
+        loop = self._loop
+        run_once = getattr(loop, "_run_once", None)
+        if run_once is None:  # pragma: no cover - an event loop other than asyncio's own
+            return loop.run_until_complete(task)
+        hooks = sys.get_asyncgen_hooks()
+        sys.set_asyncgen_hooks(
+            firstiter=loop._asyncgen_firstiter_hook,  # type: ignore[attr-defined]
+            finalizer=loop._asyncgen_finalizer_hook,  # type: ignore[attr-defined]
+        )
+        asyncio.events._set_running_loop(loop)
+        loop._thread_id = self._thread  # type: ignore[attr-defined]  # loop.is_running() is true
+        try:
+            while not task.done():
+                run_once()
+        finally:
+            loop._thread_id = None  # type: ignore[attr-defined]
+            asyncio.events._set_running_loop(None)
+            sys.set_asyncgen_hooks(*hooks)
+        return task.result()
 
     def _stop_on(self, exc: BaseException, task: asyncio.Task[Any]) -> None:
         """Ctrl+C (or another BaseException) left a call: stop, every end hook called, and close."""

@@ -410,6 +410,14 @@ def test_the_benchmark_row_measures_both_sides() -> None:
     assert min(cost.ivy_us, cost.commands2_us, cost.ivy_async_us) > 0
 
 
+def test_the_idle_benchmark_row_measures_both_sides() -> None:
+    from benchmarks.bench_robotpy import measure_idle
+
+    cost = measure_idle(subsystems=2, bindings=2, ticks=5, rounds=1)  # checks every periodic()
+    assert (cost.subsystems, cost.bindings) == (2, 2)
+    assert min(cost.ivy_us, cost.commands2_us, cost.bare_us, cost.async_us) > 0
+
+
 def test_every_public_name_of_the_module_is_in_the_api_reference() -> None:
     import re
     from pathlib import Path

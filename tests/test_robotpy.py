@@ -523,7 +523,7 @@ def test_a_tick_first_loop_executes_as_often_as_commands2_from_the_first_loop(
 
     pressed = {"a": False}
     trigger = Trigger(lambda: pressed["a"])
-    trigger.onTrue(Execute())
+    trigger.onTrue(Execute())  # type: ignore[no-untyped-call]
     trigger.onTrue(as_commands2(Command(tick_last, name="tick last"), sync))
     trigger.onTrue(as_commands2(Command(tick_first, name="tick first"), sync))
     loop(sync)

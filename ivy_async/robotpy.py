@@ -29,6 +29,7 @@ tick like any built command's functions.
 
 from __future__ import annotations
 
+import logging
 import os
 import weakref
 from collections.abc import Callable
@@ -50,6 +51,7 @@ from . import _subsystem, gamepad
 from ._bindings import Binding, wiring
 from ._clock import Clock
 from ._command import Command, check_command
+from ._context import Context
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import IvyError, IvyTypeError
 from ._run import Run
@@ -68,6 +70,8 @@ __all__ = (
 )
 
 _IGNORING_DISABLE: weakref.WeakSet[Command] = weakref.WeakSet()
+
+logger = logging.getLogger("ivy_async")
 
 # commands2 calls a wrapper's initialize() from its own scheduler: the user's line is past it.
 pass_through_frames_of(os.path.dirname(os.path.abspath(commands2.__file__)))
@@ -225,11 +229,13 @@ class _IvyCommand(commands2.Command):
             self.run = self.scheduler.schedule(self.ivy_command)
         finally:
             on_behalf_of(outer)
+        _WRAPPED.add(self.ivy_command)  # this wrapper holds its subsystems in commands2 already
 
     def isFinished(self) -> bool:
         return self.run is None or self.run.done
 
     def end(self, interrupted: bool) -> None:
+        _WRAPPED.discard(self.ivy_command)
         run, self.run = self.run, None
         if (
             interrupted
@@ -266,6 +272,218 @@ def as_commands2(cmd: Command, scheduler: SyncScheduler) -> commands2.Command:
             f"plain calls), got {scheduler!r} ({type(scheduler).__name__})"
         )
     return _IvyCommand(cmd, scheduler)
+
+
+# -- one owner per commands2 subsystem, across both schedulers ------------------------------------
+
+# Commands whose run a scheduled as_commands2 wrapper drives (it holds their subsystems in
+# commands2 itself).
+_WRAPPED: weakref.WeakSet[Command] = weakref.WeakSet()
+
+
+class _Claim(commands2.Command):
+    """An ivy_async run's hold on commands2 subsystems, as commands2 sees it."""
+
+    def __init__(self, bridge: _Claims, run: Run, subsystems: list[commands2.Subsystem]) -> None:
+        super().__init__()  # type: ignore[no-untyped-call]
+        self.bridge = bridge
+        self.ivy_run = run
+        self.withdrawn = False  # the bridge itself is ending it: the run is not to be touched
+        self.setName(f"{run.command.name} (ivy_async)")
+        self.addRequirements(*subsystems)
+
+    def isFinished(self) -> bool:
+        return self.ivy_run.done
+
+    def getInterruptionBehavior(self) -> commands2.InterruptionBehavior:
+        # The mirror of from_commands2's rule: priority 1 or more is "nobody interrupts me".
+        if self.ivy_run.command.priority >= 1:
+            return commands2.InterruptionBehavior.kCancelIncoming
+        return commands2.InterruptionBehavior.kCancelSelf
+
+    def runsWhenDisabled(self) -> bool:
+        return runs_when_disabled(self.ivy_run.command)
+
+    def end(self, interrupted: bool) -> None:
+        self.bridge.claim_ended(self, interrupted)
+
+
+class _Claims:
+    """Keeps one owner per ``commands2.Subsystem`` when an ``IvyRobot`` runs both schedulers.
+
+    - A commands2 command that requires commands2 subsystems holds them in ivy_async too, as a
+      holder run named ``"<name> (commands2)"``, of priority 1 if its interruption behaviour is
+      ``kCancelIncoming``, else 0: ivy_async commands scheduled later follow ivy_async's rules
+      against it (a higher priority, or an equal one with ``OVERRIDE``, takes over and commands2
+      cancels its command; a lower one is rejected or queues).
+    - An ivy_async run that holds commands2 subsystems holds them in commands2 too, as a command
+      named ``"<name> (ivy_async)"``, ``kCancelIncoming`` if its priority is 1 or more, else
+      ``kCancelSelf``: commands2 commands scheduled later follow commands2's rules against it
+      (interrupting it cancels the ivy_async run, with its end hooks), and commands2's default
+      command of the subsystem waits.
+
+    Commands2 commands are seen through commands2's own init/finish/interrupt callbacks, ivy_async
+    runs through the holders of the commands2 subsystems after each tick.
+    """
+
+    def __init__(self, sync: SyncScheduler) -> None:
+        self._sync = sync
+        self._c2: commands2.CommandScheduler | None = None
+        self._started: list[commands2.Command] = []
+        self._ended: list[commands2.Command] = []
+        self._holders: dict[commands2.Command, Command] = {}  # commands2 command -> its ivy holder
+        self._claims: dict[Run, _Claim] = {}  # ivy run -> its commands2 claim
+        self._seen: dict[commands2.Subsystem, None] = {}
+
+    # -- commands2's side, seen from ivy_async -----------------------------------------------
+
+    def watch(self) -> commands2.CommandScheduler:
+        """Follow commands2's scheduler (again, if a test made a new one): before it runs."""
+        c2 = commands2.CommandScheduler.getInstance()
+        if c2 is not self._c2:  # first loop, or a test reset commands2's singleton
+            self._c2 = c2
+            self._started.clear()
+            self._ended.clear()
+            self._holders.clear()
+            self._claims.clear()
+            # Weakly: commands2's scheduler is a process-wide singleton, and would keep this
+            # robot's scheduler (and its subsystems' hardware) alive after the robot is gone.
+            me = weakref.ref(self)
+
+            def started(cmd: commands2.Command) -> None:
+                claims = me()
+                if claims is not None:
+                    claims._on_start(cmd)
+
+            def ended(cmd: commands2.Command) -> None:
+                claims = me()
+                if claims is not None:
+                    claims._on_end(cmd)
+
+            c2.onCommandInitialize(started)
+            c2.onCommandFinish(ended)
+            c2.onCommandInterrupt(ended)
+        return c2
+
+    def _on_start(self, cmd: commands2.Command) -> None:
+        if not isinstance(cmd, (_Claim, _IvyCommand)) and self._subsystems_of(cmd):
+            self._started.append(cmd)
+
+    def _on_end(self, cmd: commands2.Command) -> None:
+        if cmd in self._holders or cmd in self._started:
+            self._ended.append(cmd)
+
+    def _subsystems_of(self, cmd: commands2.Command) -> list[commands2.Subsystem]:
+        found = [r for r in cmd.getRequirements() if isinstance(r, commands2.Subsystem)]
+        self._seen.update(dict.fromkeys(found))
+        return found
+
+    def before_tick(self) -> None:
+        """commands2's claims since the last loop become (or stop being) ivy_async holders."""
+        c2 = self._c2
+        if c2 is None or not (self._started or self._ended):
+            return
+        started, self._started = self._started, []
+        ended, self._ended = self._ended, []
+        for cmd in ended:
+            holder = self._holders.pop(cmd, None)
+            if holder is not None:
+                self._sync.cancel(holder)
+        for cmd in started:
+            if cmd in ended or not c2.isScheduled(cmd):
+                continue
+            self._hold_for(c2, cmd)
+
+    def _hold_for(self, c2: commands2.CommandScheduler, cmd: commands2.Command) -> None:
+        subsystems = self._subsystems_of(cmd)
+        incoming = cmd.getInterruptionBehavior() is commands2.InterruptionBehavior.kCancelIncoming
+
+        async def hold(ctx: Context) -> None:
+            while True:
+                await ctx.tick()
+
+        def on_end(condition: EndCondition) -> None:
+            # Displaced in ivy_async (not ended because commands2 ended it): commands2 lets go.
+            if self._holders.get(cmd) is holder:
+                del self._holders[cmd]
+                if c2.isScheduled(cmd):
+                    c2.cancel(cmd)
+
+        holder = Command(
+            hold,
+            name=f"{cmd.getName()} (commands2)",
+            requires=tuple(subsystems),
+            priority=1 if incoming else 0,
+            on_end=on_end,
+        )
+        if cmd.runsWhenDisabled():
+            _IGNORING_DISABLE.add(holder)
+        self._holders[cmd] = holder
+        run = self._sync.schedule(holder)
+        if not run.state.live:
+            by = run.blocked_by
+            logger.warning(
+                "commands2 command %r was cancelled: it requires %s, held in ivy_async by %r "
+                "(priority %d), which commands2's scheduler did not know of",
+                cmd.getName(),
+                ", ".join(s.getName() for s in subsystems),
+                by.command.name if by is not None else "another command",
+                by.command.priority if by is not None else 0,
+            )
+
+    # -- ivy_async's side, seen from commands2 -----------------------------------------------
+
+    def after_tick(self) -> None:
+        """ivy_async runs holding commands2 subsystems claim them in commands2 too."""
+        c2 = self._c2
+        if c2 is None:
+            return
+        subsystems = getattr(c2, "_subsystems", None)  # commands2's registered subsystems
+        if subsystems:
+            self._seen.update(dict.fromkeys(subsystems))
+        held: dict[Run, list[commands2.Subsystem]] = {}
+        holders = set(self._holders.values())
+        for subsystem in self._seen:
+            run = self._sync.holder(subsystem)
+            if run is not None and run.command not in holders and run.command not in _WRAPPED:
+                held.setdefault(run, []).append(subsystem)
+        for run, claim in list(self._claims.items()):
+            if set(held.get(run, ())) != claim.getRequirements() and run in self._claims:
+                self._withdraw(c2, run)
+        for run, parts in held.items():
+            if run not in self._claims:
+                self._claim(c2, run, parts)
+
+    def _claim(
+        self, c2: commands2.CommandScheduler, run: Run, parts: list[commands2.Subsystem]
+    ) -> None:
+        claim = self._claims[run] = _Claim(self, run, parts)
+        rivals = {c2.requiring(part) for part in parts} - {None}
+        c2.schedule(claim)
+        if not c2.isScheduled(claim):  # a kCancelIncoming commands2 command holds one of them
+            del self._claims[run]
+            logger.warning(
+                "ivy_async command %r was cancelled: it requires %s, held in commands2 by %s "
+                "(kCancelIncoming)",
+                run.command.name,
+                ", ".join(part.getName() for part in parts),
+                ", ".join(repr(rival.getName()) for rival in rivals if rival is not None),
+            )
+            self._sync.cancel(run)
+
+    def _withdraw(self, c2: commands2.CommandScheduler, run: Run) -> None:
+        claim = self._claims.pop(run)
+        claim.withdrawn = True
+        c2.cancel(claim)
+
+    def claim_ended(self, claim: _Claim, interrupted: bool) -> None:
+        """commands2 ended ``claim``: interrupted by a commands2 command, the ivy run ends too."""
+        run = claim.ivy_run
+        if self._claims.get(run) is claim:
+            del self._claims[run]
+        if claim.withdrawn or not interrupted or run.done or self._sync.closed:
+            return
+        self._sync.cancel(run)
 
 
 # -- the robot -------------------------------------------------------------------------------------
@@ -363,6 +581,7 @@ class IvyRobot(wpilib.TimedRobot):
         sched._ticked_by = f"{type(self).__name__} (an IvyRobot)"
         self._mode_bindings: dict[str, Binding] = {}
         self._gamepads: list[Gamepad] = []
+        self._claims = _Claims(sched) if self.uses_commands2 else None
         # Everything that the scheduler and WPILib keep reaches the robot weakly: the periodic
         # callback is held by the C++ TimedRobot, a reference that the garbage collector
         # cannot see through, so a strong one would keep a finished robot alive for ever.
@@ -417,6 +636,8 @@ class IvyRobot(wpilib.TimedRobot):
     def startCompetition(self) -> None:
         sched = self._ivy_scheduler
         sched._start()  # in the robot loop's thread, which runs every command from now on
+        if self._claims is not None:
+            self._claims.watch()  # before robotInit: what it schedules in commands2 is seen
         try:
             super().startCompetition()
         finally:
@@ -431,9 +652,14 @@ class IvyRobot(wpilib.TimedRobot):
     def _ivy_loop(self) -> None:
         for pad in self._gamepads:
             pad.poll()
-        if self.uses_commands2:
-            commands2.CommandScheduler.getInstance().run()
+        claims = self._claims
+        if claims is None:
+            self._ivy_scheduler._tick()
+            return
+        claims.watch().run()
+        claims.before_tick()
         self._ivy_scheduler._tick()
+        claims.after_tick()
 
     def _disabled_gate(self) -> None:
         if not wpilib.DriverStation.isDisabled():

@@ -7,6 +7,7 @@ so every loop is deterministic. The driver station is set through ``DriverStatio
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -452,3 +453,129 @@ def test_a_run_a_binding_starts_is_scheduled_at_the_line_that_bound_it() -> None
         line = int(run.scheduled_at.rpartition(":")[2])
         source = Path(__file__).read_text(encoding="utf-8").splitlines()[line - 1]
         assert "(the line named)" in source
+
+
+# -- one owner per commands2 subsystem, across both schedulers ------------------------------------
+
+
+class _Arm(commands2.Subsystem):
+    def __init__(self) -> None:
+        super().__init__()
+        self.setName("arm")
+        self.power = 0.0
+
+
+class _ArmDown(commands2.Command):
+    def __init__(self, arm: _Arm, log: list[object]) -> None:
+        super().__init__()  # type: ignore[no-untyped-call]
+        self.arm = arm
+        self.log = log
+        self.setName("ArmDown")
+        self.addRequirements(arm)
+
+    def execute(self) -> None:
+        self.arm.power = -0.6
+
+    def end(self, interrupted: bool) -> None:
+        self.arm.power = 0.0
+        self.log.append(("ArmDown end", interrupted))
+
+
+def _two_scheduler_robot(
+    log: list[object], *, ivy_priority: int = 0, incoming: bool = False
+) -> tuple[type[IvyRobot], dict[str, bool], list[_Arm]]:
+    pressed = {"x": False, "y": False}
+    arms: list[_Arm] = []
+
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            arm = _Arm()
+            arms.append(arm)
+            down = _ArmDown(arm, log)
+            if incoming:
+                down = down.withInterruptBehavior(commands2.InterruptionBehavior.kCancelIncoming)
+            commands2.button.Trigger(lambda: pressed["x"]).onTrue(down)
+
+            async def up(ctx: Context) -> None:
+                while True:
+                    arm.power = 0.6
+                    await ctx.tick()
+
+            arm_up = Command(
+                up,
+                name="arm_up",
+                requires=arm,
+                priority=ivy_priority,
+                on_end=lambda condition: log.append(("arm_up end", condition)),
+            )
+            self.scheduler.bind(lambda: pressed["y"]).rise(arm_up)
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+        def teleopPeriodic(self) -> None:
+            pass
+
+    return Robot, pressed, arms
+
+
+def _powers(arm: _Arm, n: int) -> list[float]:
+    seen = []
+    for _ in range(n):
+        loops(1)
+        seen.append(arm.power)
+    return seen
+
+
+def test_a_commands2_command_takes_a_subsystem_from_an_ivy_run_by_commands2s_rules() -> None:
+    log: list[object] = []
+    robot_class, pressed, arms = _two_scheduler_robot(log)
+    with running(robot_class) as robot:
+        set_mode(enabled=True)
+        pressed["y"] = True
+        assert _powers(arms[0], 3) == [0.6] * 3
+        assert commands2.CommandScheduler.getInstance().requiring(arms[0]).getName() == (
+            "arm_up (ivy_async)"
+        )
+        pressed["x"] = True  # commands2 interrupts ivy's claim: arm_up ends, with its hook
+        assert _powers(arms[0], 3) == [-0.6] * 3  # one owner: no fighting
+        assert ("arm_up end", EndCondition.INTERRUPTED) in log
+        holder = robot.scheduler.holder(arms[0])
+        assert holder is not None
+        assert holder.command.name == "ArmDown (commands2)"
+
+
+def test_an_ivy_command_takes_a_subsystem_from_a_commands2_command_by_ivys_rules() -> None:
+    log: list[object] = []
+    robot_class, pressed, arms = _two_scheduler_robot(log)
+    with running(robot_class):
+        set_mode(enabled=True)
+        pressed["x"] = True
+        assert _powers(arms[0], 3) == [-0.6] * 3
+        pressed["y"] = True  # equal priority, OVERRIDE: arm_up takes the arm, ArmDown is cancelled
+        assert _powers(arms[0], 3) == [0.6] * 3
+        assert ("ArmDown end", True) in log
+
+
+def test_priorities_and_kcancelincoming_decide_across_the_two_schedulers(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    log: list[object] = []
+    robot_class, pressed, arms = _two_scheduler_robot(log, incoming=True)
+    with running(robot_class), caplog.at_level(logging.WARNING, logger="ivy_async"):
+        set_mode(enabled=True)
+        pressed["x"] = True
+        assert _powers(arms[0], 2) == [-0.6] * 2
+        pressed["y"] = True  # an ordinary ivy command cannot take it from kCancelIncoming
+        assert _powers(arms[0], 2) == [-0.6] * 2
+    assert not any(entry[0] == "arm_up end" for entry in log if isinstance(entry, tuple))
+
+    log.clear()
+    robot_class, pressed, arms = _two_scheduler_robot(log, ivy_priority=1)
+    with running(robot_class):
+        set_mode(enabled=True)
+        pressed["y"] = True
+        assert _powers(arms[0], 2) == [0.6] * 2
+        pressed["x"] = True  # priority 1 appears to commands2 as kCancelIncoming: refused
+        assert _powers(arms[0], 2) == [0.6] * 2
+    assert ("ArmDown end", True) not in log

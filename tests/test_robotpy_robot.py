@@ -491,7 +491,7 @@ def _two_scheduler_robot(
         def robotInit(self) -> None:
             arm = _Arm()
             arms.append(arm)
-            down = _ArmDown(arm, log)
+            down: commands2.Command = _ArmDown(arm, log)
             if incoming:
                 down = down.withInterruptBehavior(commands2.InterruptionBehavior.kCancelIncoming)
             commands2.button.Trigger(lambda: pressed["x"]).onTrue(down)
@@ -534,9 +534,9 @@ def test_a_commands2_command_takes_a_subsystem_from_an_ivy_run_by_commands2s_rul
         set_mode(enabled=True)
         pressed["y"] = True
         assert _powers(arms[0], 3) == [0.6] * 3
-        assert commands2.CommandScheduler.getInstance().requiring(arms[0]).getName() == (
-            "arm_up (ivy_async)"
-        )
+        claim = commands2.CommandScheduler.getInstance().requiring(arms[0])
+        assert claim is not None
+        assert claim.getName() == "arm_up (ivy_async)"
         pressed["x"] = True  # commands2 interrupts ivy's claim: arm_up ends, with its hook
         assert _powers(arms[0], 3) == [-0.6] * 3  # one owner: no fighting
         assert ("arm_up end", EndCondition.INTERRUPTED) in log

@@ -171,6 +171,13 @@ class Subsystem:
 _home: Callable[[], Scheduler | None] | None = None
 
 
+def register_new_subsystems_with(home: Callable[[], Scheduler | None] | None) -> None:
+    """Where a subsystem made outside any scheduler registers itself from now on: ``home()``
+    (None: nowhere). ``IvyRobot`` sets it while it is built and runs."""
+    global _home
+    _home = home
+
+
 def _current_home() -> Scheduler | None:
     """The scheduler a subsystem made here and now registers with, if any."""
     try:

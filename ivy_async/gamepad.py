@@ -175,6 +175,13 @@ class Axis:
         return f"<Axis {self.name}={self._read():g}>"
 
 
+def poll_new_gamepads_with(poller: Callable[[Gamepad], None] | None) -> None:
+    """Hand every gamepad with a source made from now on to ``poller`` (None: to nobody), which
+    polls it once per loop. ``IvyRobot`` sets it while it is built and runs."""
+    global _poller
+    _poller = poller
+
+
 class Gamepad:
     """The last state the team fed in: buttons (bool) and axes (float).
 

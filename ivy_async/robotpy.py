@@ -577,8 +577,9 @@ class IvyRobot(wpilib.TimedRobot):
             "hook_timeout": hook_timeout,
             "propagate_failures": propagate_failures,
         }
-        sched = self._ivy_scheduler = SyncScheduler._unstarted(**self._ivy_options)
-        sched._ticked_by = f"{type(self).__name__} (an IvyRobot)"
+        sched = self._ivy_scheduler = SyncScheduler._unstarted(
+            f"{type(self).__name__} (an IvyRobot)", **self._ivy_options
+        )
         self._mode_bindings: dict[str, Binding] = {}
         self._gamepads: list[Gamepad] = []
         self._claims = _Claims(sched) if self.uses_commands2 else None
@@ -704,13 +705,13 @@ def _enter_home(ref: weakref.ref[IvyRobot]) -> None:
         if robot is not None and not robot._ivy_scheduler.closed:
             robot._gamepads.append(pad)
 
-    _subsystem._home = scheduler
-    gamepad._poller = poll
+    _subsystem.register_new_subsystems_with(scheduler)
+    gamepad.poll_new_gamepads_with(poll)
 
 
 def _leave_home(robot: IvyRobot) -> None:
     global _home_robot
     if _home_robot is not None and _home_robot() is robot:
         _home_robot = None
-        _subsystem._home = None
-        gamepad._poller = None
+        _subsystem.register_new_subsystems_with(None)
+        gamepad.poll_new_gamepads_with(None)

@@ -115,12 +115,14 @@ class SyncScheduler(ClosedOnExit):
         self._start()
 
     @classmethod
-    def _unstarted(cls, **options: Any) -> SyncScheduler:
+    def _unstarted(cls, ticked_by: str, **options: Any) -> SyncScheduler:
         """A scheduler that takes bindings, defaults and subsystems now and starts (opens its
         loop in the calling thread) at `_start`: a robot's, made in ``__init__``, started by
-        the robot loop's thread."""
+        the robot loop's thread. ``ticked_by`` names the robot loop that ticks it (and only
+        it: a ``tick()`` of anyone else's raises)."""
         self = cls.__new__(cls)
         self._prepare(Scheduler(period=None, **options))
+        self._ticked_by = ticked_by
         return self
 
     def _prepare(self, sched: Scheduler) -> None:
@@ -133,6 +135,7 @@ class SyncScheduler(ClosedOnExit):
         self._sched = sched
         self._closed = False
         self._started = False
+        self._driving = False  # a call is turning the event loop (command code may run)
         self._ticked_by: str | None = None  # a robot loop that ticks this one itself
         self._token: contextvars.Token[tuple[Target, int] | None] | None = None
         self._sigint_installed = False
@@ -161,7 +164,7 @@ class SyncScheduler(ClosedOnExit):
             self._sigint_installed = True
 
     def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
-        if self._closed or not self._loop.is_running() or _in_command_code(frame):
+        if self._closed or not self._in_loop() or _in_command_code(frame):
             raise KeyboardInterrupt  # where Python would raise it: nothing of ours is half done
         # In ivy_async's or the loop's own bookkeeping: raise between two callbacks instead.
         self._loop.call_soon_threadsafe(_raise_keyboard_interrupt)
@@ -194,7 +197,7 @@ class SyncScheduler(ClosedOnExit):
 
     def _in_loop(self) -> bool:
         """True when called from a command body or hook (the loop is running right now)."""
-        return self._started and self._loop.is_running()
+        return self._driving or (self._started and self._loop.is_running())
 
     def _run(self, what: str, coro: Coroutine[Any, Any, T]) -> T:
         if self._in_loop():
@@ -207,38 +210,18 @@ class SyncScheduler(ClosedOnExit):
 
     def _call(self, coro: Coroutine[Any, Any, T]) -> T:
         task = self._loop.create_task(coro)
+        self._driving = True
         try:
-            return self._complete(task)
+            return _run_to_completion(self._loop, task)
         except BaseException as exc:
+            self._driving = False
+            if task.done() and not task.cancelled():
+                task.exception()  # retrieved: it is the one on its way out of this call
             if not isinstance(exc, Exception):
                 self._stop_on(exc, task)
             raise
-
-    def _complete(self, task: asyncio.Task[T]) -> T:
-        """``run_until_complete(task)``, with less of its ceremony: a tick with nothing to do is
-        mostly this call's cost, and ``run_until_complete`` spends a third of it on a done
-        callback that stops the loop one turn later and on setting the loop up as running.
-        Here the loop turns until the task is done and stops at once; it is marked running (and
-        its async-generator hooks installed) for just as long, as ``run_forever`` would."""
-        loop = self._loop
-        run_once = getattr(loop, "_run_once", None)
-        if run_once is None:  # pragma: no cover - an event loop other than asyncio's own
-            return loop.run_until_complete(task)
-        hooks = sys.get_asyncgen_hooks()
-        sys.set_asyncgen_hooks(
-            firstiter=loop._asyncgen_firstiter_hook,  # type: ignore[attr-defined]
-            finalizer=loop._asyncgen_finalizer_hook,  # type: ignore[attr-defined]
-        )
-        asyncio.events._set_running_loop(loop)
-        loop._thread_id = self._thread  # type: ignore[attr-defined]  # loop.is_running() is true
-        try:
-            while not task.done():
-                run_once()
         finally:
-            loop._thread_id = None  # type: ignore[attr-defined]
-            asyncio.events._set_running_loop(None)
-            sys.set_asyncgen_hooks(*hooks)
-        return task.result()
+            self._driving = False
 
     def _stop_on(self, exc: BaseException, task: asyncio.Task[Any]) -> None:
         """Ctrl+C (or another BaseException) left a call: stop, every end hook called, and close."""
@@ -440,6 +423,34 @@ class SyncScheduler(ClosedOnExit):
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open" if self._started else "not started"
         return f"<SyncScheduler {state} time={self.time:g}>"
+
+
+def _run_to_completion(loop: asyncio.AbstractEventLoop, task: asyncio.Task[T]) -> T:
+    """``loop.run_until_complete(task)``, with less of its ceremony: a tick with nothing to do is
+    mostly this call's cost, and ``run_until_complete`` spends a third of it on a done callback
+    that stops the loop one turn later and on setting the loop up as running. Here the loop turns
+    until the task is done, and once more only if something is still ready; it is the thread's
+    running loop (with its async-generator hooks) for just as long, as in ``run_forever``."""
+    run_once = getattr(loop, "_run_once", None)
+    if run_once is None:  # pragma: no cover - an event loop other than asyncio's own
+        return loop.run_until_complete(task)
+    hooks = sys.get_asyncgen_hooks()
+    sys.set_asyncgen_hooks(
+        firstiter=loop._asyncgen_firstiter_hook,  # type: ignore[attr-defined]
+        finalizer=loop._asyncgen_finalizer_hook,  # type: ignore[attr-defined]
+    )
+    asyncio.events._set_running_loop(loop)
+    try:
+        while not task.done():
+            run_once()
+        if getattr(loop, "_ready", None):
+            # What the last turn queued (a deferred Ctrl+C among it) runs now, as in the turn
+            # that run_until_complete's stop callback takes: only an idle loop stops at once.
+            run_once()
+    finally:
+        asyncio.events._set_running_loop(None)
+        sys.set_asyncgen_hooks(*hooks)
+    return task.result()
 
 
 def _raise_keyboard_interrupt() -> None:

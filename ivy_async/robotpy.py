@@ -24,7 +24,9 @@ Three pieces, each usable alone (install with ``pip install 'ivy-async[robotpy]'
 
 Under [`IvyRobot`][ivy_async.robotpy.IvyRobot] everything runs in the robot loop's thread,
 through the sync bridge: command bodies stay ``async def``, and commands2 code is called from the
-tick like any built command's functions.
+tick like any built command's functions. While both schedulers run, a ``commands2.Subsystem`` has
+one owner: a commands2 command holding it holds it in ivy_async too, and an ivy_async run holding
+it holds it in commands2 too, so each newcomer meets the holder under its own scheduler's rules.
 """
 
 from __future__ import annotations
@@ -333,7 +335,8 @@ class _Claims:
         self._ended: list[commands2.Command] = []
         self._holders: dict[commands2.Command, Command] = {}  # commands2 command -> its ivy holder
         self._claims: dict[Run, _Claim] = {}  # ivy run -> its commands2 claim
-        self._seen: dict[commands2.Subsystem, None] = {}
+        self._seen: dict[commands2.Subsystem, None] = {}  # the commands2 subsystems known
+        self._registered = 0  # how many commands2 had registered when last looked
 
     # -- commands2's side, seen from ivy_async -----------------------------------------------
 
@@ -439,7 +442,8 @@ class _Claims:
         if c2 is None:
             return
         subsystems = getattr(c2, "_subsystems", None)  # commands2's registered subsystems
-        if subsystems:
+        if subsystems and len(subsystems) != self._registered:
+            self._registered = len(subsystems)
             self._seen.update(dict.fromkeys(subsystems))
         held: dict[Run, list[commands2.Subsystem]] = {}
         holders = set(self._holders.values())

@@ -579,3 +579,76 @@ def test_priorities_and_kcancelincoming_decide_across_the_two_schedulers(
         pressed["x"] = True  # priority 1 appears to commands2 as kCancelIncoming: refused
         assert _powers(arms[0], 2) == [0.6] * 2
     assert ("ArmDown end", True) not in log
+
+
+def test_a_commands2_command_that_finishes_lets_go_of_the_subsystem_in_ivy_too() -> None:
+    log: list[object] = []
+    arms: list[_Arm] = []
+
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            arm = _Arm()
+            arms.append(arm)
+            self.scheduler.set_default(arm, forever("ivy default", log, arm))
+            self.down = _ArmDown(arm, log).withTimeout(0.06).withName("ArmDown")
+
+        def teleopInit(self) -> None:
+            self.down.schedule()
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+        def teleopPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot:
+        set_mode(enabled=True)
+        loops(2)
+        holder = robot.scheduler.holder(arms[0])
+        assert holder is not None
+        assert holder.command.name == "ArmDown (commands2)"  # it took the arm from the default
+        loops(5)  # the timeout ends it in commands2: the ivy default takes the arm
+        holder = robot.scheduler.holder(arms[0])
+        assert holder is not None
+        assert holder.command.name == "ivy default"
+        assert ("ArmDown end", True) in log
+
+
+def test_a_commands2_command_refused_by_a_higher_ivy_priority_is_cancelled_with_a_warning(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    log: list[object] = []
+    arms: list[_Arm] = []
+    pressed = {"x": False}
+
+    class Robot(IvyRobot):
+        def robotInit(self) -> None:
+            arm = _Arm()
+            arms.append(arm)
+            self.down = _ArmDown(arm, log)
+            self.climb = forever("climb", log, arm, priority=2)
+
+        def robotPeriodic(self) -> None:
+            # Both in one loop, before the tick: commands2 does not know of climb yet.
+            if pressed["x"] and not self.scheduler.is_scheduled(self.climb):
+                self.scheduler.schedule(self.climb)
+                self.down.schedule()
+
+        def disabledPeriodic(self) -> None:
+            pass
+
+        def teleopPeriodic(self) -> None:
+            pass
+
+    with running(Robot) as robot, caplog.at_level(logging.WARNING, logger="ivy_async"):
+        set_mode(enabled=True)
+        loops(1)
+        pressed["x"] = True
+        loops(2)
+        holder = robot.scheduler.holder(arms[0])
+        assert holder is not None
+        assert holder.command.name == "climb"
+        assert ("ArmDown end", True) in log
+    (warning,) = [r.getMessage() for r in caplog.records if "was cancelled" in r.getMessage()]
+    assert warning.startswith("commands2 command 'ArmDown' was cancelled: it requires arm")
+    assert "held in ivy_async by 'climb' (priority 2)" in warning

@@ -543,7 +543,9 @@ def test_ctrl_c_in_the_users_sleep_still_runs_every_end_hook(tmp_path: Path) -> 
     )
     try:
         assert child.stdout is not None
-        assert child.stdout.readline() == "ready\n"
+        assert child.stderr is not None
+        line = child.stdout.readline()  # the child failed to start if this is not "ready"
+        assert line == "ready\n", child.stderr.read() if not line else line
         child.send_signal(signal.SIGINT)
         out, err = child.communicate(timeout=30)
     finally:

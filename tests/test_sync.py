@@ -545,7 +545,7 @@ def test_ctrl_c_in_the_users_sleep_still_runs_every_end_hook(tmp_path: Path) -> 
         assert child.stdout is not None
         assert child.stderr is not None
         line = child.stdout.readline()  # the child failed to start if this is not "ready"
-        assert line == "ready\n", child.stderr.read() if not line else line
+        assert line == "ready\n", line or child.stderr.read()
         child.send_signal(signal.SIGINT)
         out, err = child.communicate(timeout=30)
     finally:

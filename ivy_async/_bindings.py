@@ -32,7 +32,6 @@ Invariants (true between any two lines of user code)
 from __future__ import annotations
 
 import logging
-import weakref
 from collections.abc import Callable, Hashable
 from typing import TYPE_CHECKING, Literal
 
@@ -40,12 +39,19 @@ from ._command import check_command
 from ._enums import Edge, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError, RequirementError
 from ._protocols import Named
-from ._validate import callable_name, check_callable, check_seconds, user_location
+from ._validate import (
+    callable_name,
+    check_callable,
+    check_seconds,
+    on_behalf_of,
+    user_location,
+)
 
 if TYPE_CHECKING:
     from ._command import Command
     from ._run import Run
     from ._scheduler import Scheduler
+    from ._subsystem import Subsystem
 
 __all__ = ["Binding", "Wiring", "wiring"]
 
@@ -82,6 +88,7 @@ class Binding:
 
     __slots__ = (
         "_actions",
+        "_bound_at",
         "_failing",
         "_name",
         "_owners",
@@ -102,6 +109,7 @@ class Binding:
         self._round = -1
         self._removed = False
         self._failing = False
+        self._bound_at = user_location()
 
     # -- the condition ---------------------------------------------------------------------------
 
@@ -267,6 +275,15 @@ class Binding:
         if value is previous or not self._actions:
             return
         sched = self._wiring._sched
+        # What the actions schedule was scheduled "at" the line that made this binding (when no
+        # user code is on the stack, as in a sync bridge's or a robot loop's tick).
+        outer = on_behalf_of(self._bound_at)
+        try:
+            self._act(sched, value)
+        finally:
+            on_behalf_of(outer)
+
+    def _act(self, sched: Scheduler, value: bool) -> None:
         for action in list(self._actions):
             kind = action.kind
             if value:  # rising edge
@@ -308,7 +325,7 @@ def _toggle(sched: Scheduler, cmd: Command) -> None:
 
 
 class _Source(Binding):
-    __slots__ = ("_bound_at", "_pred")
+    __slots__ = ("_pred",)
 
     def __init__(self, wiring: Wiring, pred: Callable[[], object], owners: tuple[Run, ...]) -> None:
         name = (
@@ -316,7 +333,6 @@ class _Source(Binding):
         )
         super().__init__(wiring, str(name), owners)
         self._pred = pred
-        self._bound_at = user_location()
 
     def _compute(self) -> bool:
         try:
@@ -418,18 +434,21 @@ class Wiring:
 
     __slots__ = (
         "_bindings",
+        "_default_sites",
         "_defaults",
         "_round",
         "_sched",
         "after_defaults",
         "before_bindings",
         "defaults_paused",
+        "subsystems",
     )
 
     def __init__(self, sched: Scheduler) -> None:
         self._sched = sched
         self._bindings: dict[Binding, None] = {}
         self._defaults: dict[Hashable, Command] = {}
+        self._default_sites: dict[Hashable, str] = {}  # where each default was set
         self._round = 0
         # Extension points, in call order: subsystems' periodic() reads sensors before any binding
         # is polled; a disabled robot schedules no defaults (rather than ending one every tick);
@@ -437,6 +456,8 @@ class Wiring:
         self.before_bindings: list[Callable[[], None]] = []
         self.defaults_paused: Callable[[], bool] = _never
         self.after_defaults: list[Callable[[], None]] = []
+        # The ivy Subsystems registered with this scheduler, in order (None before the first).
+        self.subsystems: list[Subsystem] | None = None
 
     # -- registration ----------------------------------------------------------------------------
 
@@ -481,6 +502,7 @@ class Wiring:
             ) from None
         if cmd is None:
             self._defaults.pop(requirement, None)
+            self._default_sites.pop(requirement, None)
             return
         check_command(cmd, "Scheduler.set_default")
         if requirement not in cmd.requires:
@@ -491,6 +513,7 @@ class Wiring:
                 f".requiring({requirement!r})"
             )
         self._defaults[requirement] = cmd
+        self._default_sites[requirement] = user_location()
 
     # -- the tick, steps 1 and 2 -------------------------------------------------------------------
 
@@ -508,7 +531,11 @@ class Wiring:
             owner = arbiter.owner
             for requirement, cmd in list(self._defaults.items()):
                 if requirement not in owner and not arbiter.is_wanted(requirement):
-                    sched.schedule(cmd)
+                    outer = on_behalf_of(self._default_sites.get(requirement))
+                    try:
+                        sched.schedule(cmd)
+                    finally:
+                        on_behalf_of(outer)
         for hook in self.after_defaults:
             hook()
 
@@ -534,14 +561,15 @@ def _never() -> bool:
     return False
 
 
-_WIRINGS: weakref.WeakKeyDictionary[Scheduler, Wiring] = weakref.WeakKeyDictionary()
-
-
 def wiring(sched: Scheduler) -> Wiring:
-    """The scheduler's wiring, made (and plugged into its tick) on first use."""
-    found = _WIRINGS.get(sched)
+    """The scheduler's wiring, made (and plugged into its tick) on first use.
+
+    It lives on the scheduler itself: a table keyed by the scheduler would be kept alive by its
+    values (each wiring holds its scheduler), and with it every scheduler that ever had a binding.
+    """
+    found = sched._wiring
     if found is None:
-        found = _WIRINGS[sched] = Wiring(sched)
+        found = sched._wiring = Wiring(sched)
         sched._pre_tick.append(found.pre_tick)
     return found
 

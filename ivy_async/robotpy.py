@@ -24,11 +24,15 @@ Three pieces, each usable alone (install with ``pip install 'ivy-async[robotpy]'
 
 Under [`IvyRobot`][ivy_async.robotpy.IvyRobot] everything runs in the robot loop's thread,
 through the sync bridge: command bodies stay ``async def``, and commands2 code is called from the
-tick like any built command's functions.
+tick like any built command's functions. While both schedulers run, a ``commands2.Subsystem`` has
+one owner: a commands2 command holding it holds it in ivy_async too, and an ivy_async run holding
+it holds it in commands2 too, so each newcomer meets the holder under its own scheduler's rules.
 """
 
 from __future__ import annotations
 
+import logging
+import os
 import weakref
 from collections.abc import Callable
 from typing import Any, ClassVar
@@ -45,12 +49,17 @@ except ModuleNotFoundError as exc:  # pragma: no cover - the robotpy extra is in
 
 import anyio
 
+from . import _subsystem, gamepad
 from ._bindings import Binding, wiring
 from ._clock import Clock
 from ._command import Command, check_command
+from ._context import Context
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import IvyError, IvyTypeError
 from ._run import Run
+from ._scheduler import Scheduler
+from ._validate import on_behalf_of, pass_through_frames_of, user_location
+from .gamepad import Gamepad
 from .sync import SyncScheduler
 
 __all__ = (
@@ -63,6 +72,11 @@ __all__ = (
 )
 
 _IGNORING_DISABLE: weakref.WeakSet[Command] = weakref.WeakSet()
+
+logger = logging.getLogger("ivy_async")
+
+# commands2 calls a wrapper's initialize() from its own scheduler: the user's line is past it.
+pass_through_frames_of(os.path.dirname(os.path.abspath(commands2.__file__)))
 
 
 # -- running when disabled -------------------------------------------------------------------------
@@ -206,17 +220,24 @@ class _IvyCommand(commands2.Command):
         self.scheduler = scheduler
         self.run: Run | None = None
         self._started_it = False
+        self._made_at = user_location()  # its runs are "scheduled at" the as_commands2 call
         self.setName(cmd.name)
         self.addRequirements(*(r for r in cmd.requires if isinstance(r, commands2.Subsystem)))
 
     def initialize(self) -> None:
         self._started_it = self.scheduler.run_of(self.ivy_command) is None
-        self.run = self.scheduler.schedule(self.ivy_command)
+        outer = on_behalf_of(self._made_at)
+        try:
+            self.run = self.scheduler.schedule(self.ivy_command)
+        finally:
+            on_behalf_of(outer)
+        _WRAPPED.add(self.ivy_command)  # this wrapper holds its subsystems in commands2 already
 
     def isFinished(self) -> bool:
         return self.run is None or self.run.done
 
     def end(self, interrupted: bool) -> None:
+        _WRAPPED.discard(self.ivy_command)
         run, self.run = self.run, None
         if (
             interrupted
@@ -255,6 +276,220 @@ def as_commands2(cmd: Command, scheduler: SyncScheduler) -> commands2.Command:
     return _IvyCommand(cmd, scheduler)
 
 
+# -- one owner per commands2 subsystem, across both schedulers ------------------------------------
+
+# Commands whose run a scheduled as_commands2 wrapper drives (it holds their subsystems in
+# commands2 itself).
+_WRAPPED: weakref.WeakSet[Command] = weakref.WeakSet()
+
+
+class _Claim(commands2.Command):
+    """An ivy_async run's hold on commands2 subsystems, as commands2 sees it."""
+
+    def __init__(self, bridge: _Claims, run: Run, subsystems: list[commands2.Subsystem]) -> None:
+        super().__init__()  # type: ignore[no-untyped-call]
+        self.bridge = bridge
+        self.ivy_run = run
+        self.withdrawn = False  # the bridge itself is ending it: the run is not to be touched
+        self.setName(f"{run.command.name} (ivy_async)")
+        self.addRequirements(*subsystems)
+
+    def isFinished(self) -> bool:
+        return self.ivy_run.done
+
+    def getInterruptionBehavior(self) -> commands2.InterruptionBehavior:
+        # The mirror of from_commands2's rule: priority 1 or more is "nobody interrupts me".
+        if self.ivy_run.command.priority >= 1:
+            return commands2.InterruptionBehavior.kCancelIncoming
+        return commands2.InterruptionBehavior.kCancelSelf
+
+    def runsWhenDisabled(self) -> bool:
+        return runs_when_disabled(self.ivy_run.command)
+
+    def end(self, interrupted: bool) -> None:
+        self.bridge.claim_ended(self, interrupted)
+
+
+class _Claims:
+    """Keeps one owner per ``commands2.Subsystem`` when an ``IvyRobot`` runs both schedulers.
+
+    - A commands2 command that requires commands2 subsystems holds them in ivy_async too, as a
+      holder run named ``"<name> (commands2)"``, of priority 1 if its interruption behaviour is
+      ``kCancelIncoming``, else 0: ivy_async commands scheduled later follow ivy_async's rules
+      against it (a higher priority, or an equal one with ``OVERRIDE``, takes over and commands2
+      cancels its command; a lower one is rejected or queues).
+    - An ivy_async run that holds commands2 subsystems holds them in commands2 too, as a command
+      named ``"<name> (ivy_async)"``, ``kCancelIncoming`` if its priority is 1 or more, else
+      ``kCancelSelf``: commands2 commands scheduled later follow commands2's rules against it
+      (interrupting it cancels the ivy_async run, with its end hooks), and commands2's default
+      command of the subsystem waits.
+
+    Commands2 commands are seen through commands2's own init/finish/interrupt callbacks, ivy_async
+    runs through the holders of the commands2 subsystems after each tick.
+    """
+
+    def __init__(self, sync: SyncScheduler) -> None:
+        self._sync = sync
+        self._c2: commands2.CommandScheduler | None = None
+        self._started: list[commands2.Command] = []
+        self._ended: list[commands2.Command] = []
+        self._holders: dict[commands2.Command, Command] = {}  # commands2 command -> its ivy holder
+        self._claims: dict[Run, _Claim] = {}  # ivy run -> its commands2 claim
+        self._seen: dict[commands2.Subsystem, None] = {}  # the commands2 subsystems known
+        self._registered = 0  # how many commands2 had registered when last looked
+
+    # -- commands2's side, seen from ivy_async -----------------------------------------------
+
+    def watch(self) -> commands2.CommandScheduler:
+        """Follow commands2's scheduler (again, if a test made a new one): before it runs."""
+        c2 = commands2.CommandScheduler.getInstance()
+        if c2 is not self._c2:  # first loop, or a test reset commands2's singleton
+            self._c2 = c2
+            self._started.clear()
+            self._ended.clear()
+            self._holders.clear()
+            self._claims.clear()
+            # Weakly: commands2's scheduler is a process-wide singleton, and would keep this
+            # robot's scheduler (and its subsystems' hardware) alive after the robot is gone.
+            me = weakref.ref(self)
+
+            def started(cmd: commands2.Command) -> None:
+                claims = me()
+                if claims is not None:
+                    claims._on_start(cmd)
+
+            def ended(cmd: commands2.Command) -> None:
+                claims = me()
+                if claims is not None:
+                    claims._on_end(cmd)
+
+            c2.onCommandInitialize(started)
+            c2.onCommandFinish(ended)
+            c2.onCommandInterrupt(ended)
+        return c2
+
+    def _on_start(self, cmd: commands2.Command) -> None:
+        if not isinstance(cmd, (_Claim, _IvyCommand)) and self._subsystems_of(cmd):
+            self._started.append(cmd)
+
+    def _on_end(self, cmd: commands2.Command) -> None:
+        if cmd in self._holders or cmd in self._started:
+            self._ended.append(cmd)
+
+    def _subsystems_of(self, cmd: commands2.Command) -> list[commands2.Subsystem]:
+        found = [r for r in cmd.getRequirements() if isinstance(r, commands2.Subsystem)]
+        self._seen.update(dict.fromkeys(found))
+        return found
+
+    def before_tick(self) -> None:
+        """commands2's claims since the last loop become (or stop being) ivy_async holders."""
+        c2 = self._c2
+        if c2 is None or not (self._started or self._ended):
+            return
+        started, self._started = self._started, []
+        ended, self._ended = self._ended, []
+        for cmd in ended:
+            holder = self._holders.pop(cmd, None)
+            if holder is not None:
+                self._sync.cancel(holder)
+        for cmd in started:
+            if cmd in ended or not c2.isScheduled(cmd):
+                continue
+            self._hold_for(c2, cmd)
+
+    def _hold_for(self, c2: commands2.CommandScheduler, cmd: commands2.Command) -> None:
+        subsystems = self._subsystems_of(cmd)
+        incoming = cmd.getInterruptionBehavior() is commands2.InterruptionBehavior.kCancelIncoming
+
+        async def hold(ctx: Context) -> None:
+            while True:
+                await ctx.tick()
+
+        def on_end(condition: EndCondition) -> None:
+            # Displaced in ivy_async (not ended because commands2 ended it): commands2 lets go.
+            if self._holders.get(cmd) is holder:
+                del self._holders[cmd]
+                if c2.isScheduled(cmd):
+                    c2.cancel(cmd)
+
+        holder = Command(
+            hold,
+            name=f"{cmd.getName()} (commands2)",
+            requires=tuple(subsystems),
+            priority=1 if incoming else 0,
+            on_end=on_end,
+        )
+        if cmd.runsWhenDisabled():
+            _IGNORING_DISABLE.add(holder)
+        self._holders[cmd] = holder
+        run = self._sync.schedule(holder)
+        if not run.state.live:
+            by = run.blocked_by
+            logger.warning(
+                "commands2 command %r was cancelled: it requires %s, held in ivy_async by %r "
+                "(priority %d), which commands2's scheduler did not know of",
+                cmd.getName(),
+                ", ".join(s.getName() for s in subsystems),
+                by.command.name if by is not None else "another command",
+                by.command.priority if by is not None else 0,
+            )
+
+    # -- ivy_async's side, seen from commands2 -----------------------------------------------
+
+    def after_tick(self) -> None:
+        """ivy_async runs holding commands2 subsystems claim them in commands2 too."""
+        c2 = self._c2
+        if c2 is None:
+            return
+        subsystems = getattr(c2, "_subsystems", None)  # commands2's registered subsystems
+        if subsystems and len(subsystems) != self._registered:
+            self._registered = len(subsystems)
+            self._seen.update(dict.fromkeys(subsystems))
+        held: dict[Run, list[commands2.Subsystem]] = {}
+        holders = set(self._holders.values())
+        for subsystem in self._seen:
+            run = self._sync.holder(subsystem)
+            if run is not None and run.command not in holders and run.command not in _WRAPPED:
+                held.setdefault(run, []).append(subsystem)
+        for run, claim in list(self._claims.items()):
+            if set(held.get(run, ())) != claim.getRequirements() and run in self._claims:
+                self._withdraw(c2, run)
+        for run, parts in held.items():
+            if run not in self._claims:
+                self._claim(c2, run, parts)
+
+    def _claim(
+        self, c2: commands2.CommandScheduler, run: Run, parts: list[commands2.Subsystem]
+    ) -> None:
+        claim = self._claims[run] = _Claim(self, run, parts)
+        rivals = {c2.requiring(part) for part in parts} - {None}
+        c2.schedule(claim)
+        if not c2.isScheduled(claim):  # a kCancelIncoming commands2 command holds one of them
+            del self._claims[run]
+            logger.warning(
+                "ivy_async command %r was cancelled: it requires %s, held in commands2 by %s "
+                "(kCancelIncoming)",
+                run.command.name,
+                ", ".join(part.getName() for part in parts),
+                ", ".join(repr(rival.getName()) for rival in rivals if rival is not None),
+            )
+            self._sync.cancel(run)
+
+    def _withdraw(self, c2: commands2.CommandScheduler, run: Run) -> None:
+        claim = self._claims.pop(run)
+        claim.withdrawn = True
+        c2.cancel(claim)
+
+    def claim_ended(self, claim: _Claim, interrupted: bool) -> None:
+        """commands2 ended ``claim``: interrupted by a commands2 command, the ivy run ends too."""
+        run = claim.ivy_run
+        if self._claims.get(run) is claim:
+            del self._claims[run]
+        if claim.withdrawn or not interrupted or run.done or self._sync.closed:
+            return
+        self._sync.cancel(run)
+
+
 # -- the robot -------------------------------------------------------------------------------------
 
 
@@ -274,34 +509,40 @@ class FPGAClock:
         await anyio.sleep(max(0.0, deadline - self.now()))
 
 
-_NOT_YET = (
-    "IvyRobot.scheduler exists once the robot loop starts: make commands, bindings and defaults "
-    "in robotInit() (it runs in the robot loop's thread, where the scheduler lives), not in "
-    "__init__"
-)
-
-
 class IvyRobot(wpilib.TimedRobot):
     """A ``TimedRobot`` whose commands run on ivy_async: ``self.scheduler`` is ticked every loop.
 
     ::
 
         class Robot(IvyRobot):
-            def robotInit(self) -> None:
-                self.arm = Arm()
-                self.scheduler.set_default(self.arm, hold_arm)
-                self.scheduler.bind(self.gamepad.a).rise(raise_arm)
+            def __init__(self) -> None:
+                super().__init__()
+                self.arm = Arm()                      # an ivy Subsystem registers itself here
+                self.pad = Gamepad.from_xbox_controller(wpilib.XboxController(0))  # polled for you
+                self.arm.set_default(hold_arm)
+                self.scheduler.bind(self.pad.a).rise(raise_arm)
                 self.autonomous_mode.rise_to_fall(auto_routine)   # through autonomous
 
     What it wires, once per loop, in this order:
 
     1. your ``robotPeriodic()`` and the mode's ``...Init``/``...Periodic`` (WPILib calls them);
-    2. commands2's ``CommandScheduler.run()`` (unless ``uses_commands2 = False``): commands2
+    2. every [`Gamepad`][ivy_async.gamepad.Gamepad] with a source made while the robot is built
+       or runs is polled;
+    3. commands2's ``CommandScheduler.run()`` (unless ``uses_commands2 = False``): commands2
        subsystems' ``periodic()``, its triggers, its commands;
-    3. ``self.scheduler.tick()``: ivy subsystems' ``periodic()``, bindings, defaults, commands.
+    4. ``self.scheduler.tick()``: ivy subsystems' ``periodic()``, bindings, defaults, commands.
 
     Like commands2's ``TimedCommandRobot``, the tick runs as a ``TimedRobot`` periodic callback
     5 ms after ``robotPeriodic``, so it does not depend on your overrides calling ``super()``.
+    The robot ticks its scheduler itself: a ``self.scheduler.tick()`` of yours raises, rather
+    than running every command twice per loop.
+
+    ``self.scheduler`` works from the constructor on (WPILib's advice is to set a robot up in
+    ``__init__``; ``robotInit`` works too): bindings, defaults and subsystems made there are
+    kept, and the scheduler starts in the robot loop's own thread when the loop starts (so
+    scheduling a command waits for ``robotInit`` or a mode's ``...Init``). An ivy
+    [`Subsystem`][ivy_async.Subsystem] made while the robot is being built or runs registers
+    itself with its scheduler, as commands2 subsystems do.
 
     Disabled: on the first tick of a disabled robot every live run ends (its end hooks stop the
     motors), queued and suspended runs included. While the robot stays disabled no default is
@@ -310,10 +551,12 @@ class IvyRobot(wpilib.TimedRobot):
     [`ignoring_disable`][ivy_async.robotpy.ignoring_disable] (or wrapped commands2 commands that
     run when disabled) are left alone. Nothing resumes on enabling.
 
-    The scheduler is made when the robot loop starts and closed when it ends (every run ends with
-    its hooks); options: ``clock`` (default [`FPGAClock`][ivy_async.robotpy.FPGAClock]),
-    ``hook_timeout``, ``propagate_failures``, as for
-    [`SyncScheduler`][ivy_async.sync.SyncScheduler].
+    The scheduler is closed when the robot loop ends (every run ends with its hooks); options:
+    ``clock`` (default [`FPGAClock`][ivy_async.robotpy.FPGAClock]), ``hook_timeout``,
+    ``propagate_failures``, as for [`SyncScheduler`][ivy_async.sync.SyncScheduler]. The
+    scheduler and everything it wired reach back to the robot only weakly: a finished robot is
+    freed, with its subsystems and their hardware handles (the next test's robot can open the
+    same channels).
     """
 
     uses_commands2: ClassVar[bool] = True
@@ -338,15 +581,29 @@ class IvyRobot(wpilib.TimedRobot):
             "hook_timeout": hook_timeout,
             "propagate_failures": propagate_failures,
         }
-        self._ivy_scheduler: SyncScheduler | None = None
+        sched = self._ivy_scheduler = SyncScheduler._unstarted(
+            f"{type(self).__name__} (an IvyRobot)", **self._ivy_options
+        )
         self._mode_bindings: dict[str, Binding] = {}
-        self.addPeriodic(self._ivy_loop, period, self.scheduler_offset)
+        self._gamepads: list[Gamepad] = []
+        self._claims = _Claims(sched) if self.uses_commands2 else None
+        # Everything that the scheduler and WPILib keep reaches the robot weakly: the periodic
+        # callback is held by the C++ TimedRobot, a reference that the garbage collector
+        # cannot see through, so a strong one would keep a finished robot alive for ever.
+        me = weakref.ref(self)
+        wired = wiring(sched.scheduler)
+        wired.defaults_paused = wpilib.DriverStation.isDisabled
+        wired.after_defaults.append(_weakly(me, IvyRobot._disabled_gate))
+        self.addPeriodic(_weakly(me, IvyRobot._ivy_loop), period, self.scheduler_offset)
+        _enter_home(me)
 
     @property
     def scheduler(self) -> SyncScheduler:
-        """The robot's [`SyncScheduler`][ivy_async.sync.SyncScheduler], from the loop's start."""
-        if self._ivy_scheduler is None:
-            raise IvyError(_NOT_YET)
+        """The robot's [`SyncScheduler`][ivy_async.sync.SyncScheduler], from ``__init__`` on.
+
+        Bind, set defaults and register subsystems from the constructor on; schedule once the
+        loop runs (``robotInit``, a mode's ``...Init``, your commands). The robot ticks it.
+        """
         return self._ivy_scheduler
 
     # -- mode bindings ---------------------------------------------------------------------------
@@ -361,51 +618,104 @@ class IvyRobot(wpilib.TimedRobot):
     def autonomous_mode(self) -> Binding:
         """A binding true while autonomous is enabled: ``.rise_to_fall(auto)`` runs ``auto`` for
         the length of autonomous (ended when teleop starts or the robot is disabled)."""
-        return self._mode("autonomous", self.isAutonomousEnabled)
+        return self._mode("autonomous", wpilib.DriverStation.isAutonomousEnabled)
 
     @property
     def teleop_mode(self) -> Binding:
         """A binding true while teleop is enabled (``.rise(cmd)`` is a ``teleopInit`` command)."""
-        return self._mode("teleop", self.isTeleopEnabled)
+        return self._mode("teleop", wpilib.DriverStation.isTeleopEnabled)
 
     @property
     def test_mode(self) -> Binding:
         """A binding true while test mode is enabled."""
-        return self._mode("test", self.isTestEnabled)
+        return self._mode("test", wpilib.DriverStation.isTestEnabled)
 
     @property
     def disabled_mode(self) -> Binding:
         """A binding true while the robot is disabled; what it schedules must be made by
         [`ignoring_disable`][ivy_async.robotpy.ignoring_disable], or it ends before it begins."""
-        return self._mode("disabled", self.isDisabled)
+        return self._mode("disabled", wpilib.DriverStation.isDisabled)
 
     # -- the loop --------------------------------------------------------------------------------
 
     def startCompetition(self) -> None:
-        self._ivy_scheduler = SyncScheduler(**self._ivy_options)  # type: ignore[arg-type]
-        wired = wiring(self._ivy_scheduler.scheduler)
-        wired.defaults_paused = self.isDisabled
-        wired.after_defaults.append(self._disabled_gate)
+        sched = self._ivy_scheduler
+        sched._start()  # in the robot loop's thread, which runs every command from now on
+        if self._claims is not None:
+            self._claims.watch()  # before robotInit: what it schedules in commands2 is seen
         try:
             super().startCompetition()
         finally:
             # The loop is over: every command ends, and its end hook stops its motors.
-            self._ivy_scheduler.close()
+            _leave_home(self)
+            sched.close()
 
     def robotInit(self) -> None:
-        """Robot-wide setup; ``self.scheduler`` exists here. Override it (no ``super()`` needed)."""
+        """Robot-wide setup, once the loop runs (``__init__`` works as well). Override it (no
+        ``super()`` needed)."""
 
     def _ivy_loop(self) -> None:
-        if self.uses_commands2:
-            commands2.CommandScheduler.getInstance().run()
-        self.scheduler.tick()
+        for pad in self._gamepads:
+            pad.poll()
+        claims = self._claims
+        if claims is None:
+            self._ivy_scheduler._tick()
+            return
+        claims.watch().run()
+        claims.before_tick()
+        self._ivy_scheduler._tick()
+        claims.after_tick()
 
     def _disabled_gate(self) -> None:
-        if not self.isDisabled():
+        if not wpilib.DriverStation.isDisabled():
             return
-        snapshot = self.scheduler.scheduler.snapshot()
+        sched = self._ivy_scheduler.scheduler
+        snapshot = sched.snapshot()
         # Waiting runs first, so that ending a holder starts or resumes none of them.
         for entry in (*snapshot.queued, *snapshot.suspended, *snapshot.running):
             run = entry.run
             if run is not None and not run.done and run.command not in _IGNORING_DISABLE:
-                self.scheduler.scheduler.cancel(run)
+                sched.cancel(run)
+
+
+def _weakly(ref: weakref.ref[IvyRobot], method: Callable[[IvyRobot], None]) -> Callable[[], None]:
+    """``method(robot)`` while the robot lives; nothing once it is gone."""
+
+    def call() -> None:
+        robot = ref()
+        if robot is not None:
+            method(robot)
+
+    return call
+
+
+# -- the robot being built or run: where new subsystems register and new gamepads are polled ------
+
+_home_robot: weakref.ref[IvyRobot] | None = None
+
+
+def _enter_home(ref: weakref.ref[IvyRobot]) -> None:
+    global _home_robot
+    _home_robot = ref
+
+    def scheduler() -> Scheduler | None:
+        robot = ref()
+        if robot is None or robot._ivy_scheduler.closed:
+            return None
+        return robot._ivy_scheduler.scheduler
+
+    def poll(pad: Gamepad) -> None:
+        robot = ref()
+        if robot is not None and not robot._ivy_scheduler.closed:
+            robot._gamepads.append(pad)
+
+    _subsystem.register_new_subsystems_with(scheduler)
+    gamepad.poll_new_gamepads_with(poll)
+
+
+def _leave_home(robot: IvyRobot) -> None:
+    global _home_robot
+    if _home_robot is not None and _home_robot() is robot:
+        _home_robot = None
+        _subsystem.register_new_subsystems_with(None)
+        gamepad.poll_new_gamepads_with(None)

@@ -42,10 +42,13 @@ no count is left half-updated and the shutdown cannot hang.
 from __future__ import annotations
 
 import asyncio
+import atexit
 import contextvars
 import logging
 import signal
+import sys
 import threading
+import weakref
 from collections.abc import Callable, Coroutine, Hashable
 from types import FrameType
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
@@ -99,21 +102,47 @@ class SyncScheduler(ClosedOnExit):
         stall_threshold: float | Literal["auto"] | None = "auto",
         stall_action: Literal["report", "fail"] = "report",
     ) -> None:
+        self._prepare(
+            Scheduler(
+                period=None,
+                clock=clock,
+                hook_timeout=hook_timeout,
+                propagate_failures=propagate_failures,
+                stall_threshold=stall_threshold,
+                stall_action=stall_action,
+            )
+        )
+        self._start()
+
+    @classmethod
+    def _unstarted(cls, ticked_by: str, **options: Any) -> SyncScheduler:
+        """A scheduler that takes bindings, defaults and subsystems now and starts (opens its
+        loop in the calling thread) at `_start`: a robot's, made in ``__init__``, started by
+        the robot loop's thread. ``ticked_by`` names the robot loop that ticks it (and only
+        it: a ``tick()`` of anyone else's raises)."""
+        self = cls.__new__(cls)
+        self._prepare(Scheduler(period=None, **options))
+        self._ticked_by = ticked_by
+        return self
+
+    def _prepare(self, sched: Scheduler) -> None:
         if in_async_code():
             raise IvyError(
                 "SyncScheduler is for synchronous code; in async code use "
                 "`async with Scheduler(...) as sched:` and `await sched.tick()`"
             )
         self._thread = threading.get_ident()
-        self._sched = Scheduler(
-            period=None,
-            clock=clock,
-            hook_timeout=hook_timeout,
-            propagate_failures=propagate_failures,
-            stall_threshold=stall_threshold,
-            stall_action=stall_action,
-        )
+        self._sched = sched
         self._closed = False
+        self._started = False
+        self._driving = False  # a call is turning the event loop (command code may run)
+        self._ticked_by: str | None = None  # a robot loop that ticks this one itself
+        self._token: contextvars.Token[tuple[Target, int] | None] | None = None
+        self._sigint_installed = False
+
+    def _start(self) -> None:
+        """Open the event loop and the scheduler inside, in (and for) the calling thread."""
+        self._thread = threading.get_ident()
         self._loop = asyncio.new_event_loop()
         try:
             self._stop: asyncio.Future[None] = self._loop.create_future()
@@ -123,11 +152,10 @@ class SyncScheduler(ClosedOnExit):
         except BaseException:
             self._loop.close()
             raise
+        self._started = True
         opened(self)
-        self._token: contextvars.Token[tuple[Target, int] | None] | None = sync_var.set(
-            (self, self._thread)
-        )
-        self._sigint_installed = False
+        _OPEN[id(self)] = self
+        self._token = sync_var.set((self, self._thread))
         if (
             threading.current_thread() is threading.main_thread()
             and signal.getsignal(signal.SIGINT) is signal.default_int_handler
@@ -136,7 +164,7 @@ class SyncScheduler(ClosedOnExit):
             self._sigint_installed = True
 
     def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
-        if self._closed or not self._loop.is_running() or _in_command_code(frame):
+        if self._closed or not self._in_loop() or _in_command_code(frame):
             raise KeyboardInterrupt  # where Python would raise it: nothing of ours is half done
         # In ivy_async's or the loop's own bookkeeping: raise between two callbacks instead.
         self._loop.call_soon_threadsafe(_raise_keyboard_interrupt)
@@ -157,9 +185,19 @@ class SyncScheduler(ClosedOnExit):
         if self._closed:
             raise SchedulerNotRunningError(f"SyncScheduler.{what}: the scheduler is closed")
 
+    def _check_started(self, what: str) -> None:
+        self._check(what)
+        if not self._started:
+            raise SchedulerNotRunningError(
+                f"SyncScheduler.{what}: the robot loop has not started yet; here (in the "
+                "robot's __init__) bind commands to buttons or modes and set defaults "
+                "(self.autonomous_mode.rise_to_fall(auto)), and schedule from robotInit() or a "
+                "mode's ...Init() on"
+            )
+
     def _in_loop(self) -> bool:
         """True when called from a command body or hook (the loop is running right now)."""
-        return self._loop.is_running()
+        return self._driving or (self._started and self._loop.is_running())
 
     def _run(self, what: str, coro: Coroutine[Any, Any, T]) -> T:
         if self._in_loop():
@@ -172,12 +210,18 @@ class SyncScheduler(ClosedOnExit):
 
     def _call(self, coro: Coroutine[Any, Any, T]) -> T:
         task = self._loop.create_task(coro)
+        self._driving = True
         try:
-            return self._loop.run_until_complete(task)
+            return _run_to_completion(self._loop, task)
         except BaseException as exc:
+            self._driving = False
+            if task.done() and not task.cancelled():
+                task.exception()  # retrieved: it is the one on its way out of this call
             if not isinstance(exc, Exception):
                 self._stop_on(exc, task)
             raise
+        finally:
+            self._driving = False
 
     def _stop_on(self, exc: BaseException, task: asyncio.Task[Any]) -> None:
         """Ctrl+C (or another BaseException) left a call: stop, every end hook called, and close."""
@@ -217,25 +261,39 @@ class SyncScheduler(ClosedOnExit):
         return self._sched.time
 
     def tick(self) -> None:
-        """Run one tick (bindings, defaults, every run due) and return when it is over."""
-        self._check("tick")
+        """Run one tick (bindings, defaults, every run due) and return when it is over.
+
+        The scheduler of an [`IvyRobot`][ivy_async.robotpy.IvyRobot] is ticked by the robot
+        loop, once per loop: calling ``tick()`` on it raises (a second tick would run every
+        command twice as fast).
+        """
+        if self._ticked_by is not None:
+            raise IvyError(
+                f"SyncScheduler.tick: {self._ticked_by} already ticks this scheduler once per "
+                "robot loop (after robotPeriodic); a second tick() in the same loop would run "
+                "every command twice per loop: remove your own scheduler.tick() call"
+            )
+        self._tick()
+
+    def _tick(self) -> None:
+        self._check_started("tick")
         self._run("tick", self._sched.tick())
 
     def settle(self) -> None:
         """Let every effect of the calls made so far take effect (see ``Scheduler.settle``)."""
-        self._check("settle")
+        self._check_started("settle")
         self._run("settle", self._sched.settle())
 
     def schedule(self, cmd: Command) -> Run:
         """Schedule ``cmd``; returns once its start segment ran and displaced runs ended."""
-        self._check("schedule")
+        self._check_started(f"schedule({getattr(cmd, 'name', cmd)!r})")
         if self._in_loop():
             return self._sched.schedule(cmd)
         return self._call(self._then_settle(lambda: self._sched.schedule(cmd)))
 
     def cancel(self, target: Command | Run) -> None:
         """End a command's live run (or the given run); returns once its end hook returned."""
-        self._check("cancel")
+        self._check_started("cancel")
         if self._in_loop():
             self._sched.cancel(target)
             return
@@ -243,7 +301,7 @@ class SyncScheduler(ClosedOnExit):
 
     def cancel_all(self) -> None:
         """End every live run (no waiter starts because of it); returns once they all ended."""
-        self._check("cancel_all")
+        self._check_started("cancel_all")
         if self._in_loop():
             self._sched.cancel_all()
             return
@@ -320,6 +378,9 @@ class SyncScheduler(ClosedOnExit):
         if self._in_loop():
             raise IvyError("SyncScheduler.close() called from inside a command")
         self._closed = True
+        if not self._started:
+            return  # nothing ran: no loop to close
+        _OPEN.pop(id(self), None)
         loop = self._loop
         try:
             self._stop.set_result(None)
@@ -360,9 +421,55 @@ class SyncScheduler(ClosedOnExit):
             logger.exception("SyncScheduler.close() failed while %s propagated", type(exc))
 
     def __repr__(self) -> str:
-        state = "closed" if self._closed else "open"
+        state = "closed" if self._closed else "open" if self._started else "not started"
         return f"<SyncScheduler {state} time={self.time:g}>"
+
+
+def _run_to_completion(loop: asyncio.AbstractEventLoop, task: asyncio.Task[T]) -> T:
+    """``loop.run_until_complete(task)``, with less of its ceremony: a tick with nothing to do is
+    mostly this call's cost, and ``run_until_complete`` spends a third of it on a done callback
+    that stops the loop one turn later and on setting the loop up as running. Here the loop turns
+    until the task is done, and once more only if something is still ready; it is the thread's
+    running loop (with its async-generator hooks) for just as long, as in ``run_forever``."""
+    run_once = getattr(loop, "_run_once", None)
+    if run_once is None:  # pragma: no cover - an event loop other than asyncio's own
+        return loop.run_until_complete(task)
+    hooks = sys.get_asyncgen_hooks()
+    sys.set_asyncgen_hooks(
+        firstiter=loop._asyncgen_firstiter_hook,  # type: ignore[attr-defined]
+        finalizer=loop._asyncgen_finalizer_hook,  # type: ignore[attr-defined]
+    )
+    asyncio.events._set_running_loop(loop)
+    try:
+        while not task.done():
+            run_once()
+        if getattr(loop, "_ready", None):
+            # What the last turn queued (a deferred Ctrl+C among it) runs now, as in the turn
+            # that run_until_complete's stop callback takes: only an idle loop stops at once.
+            run_once()
+    finally:
+        asyncio.events._set_running_loop(None)
+        sys.set_asyncgen_hooks(*hooks)
+    return task.result()
 
 
 def _raise_keyboard_interrupt() -> None:
     raise KeyboardInterrupt
+
+
+# Every open SyncScheduler, weakly, in the order they opened: at interpreter exit (after Ctrl+C in
+# a loop that used neither `with` nor try/finally, say) each one still open is closed, so every
+# run ends with its end hooks and the motors stop.
+_OPEN: weakref.WeakValueDictionary[int, SyncScheduler] = weakref.WeakValueDictionary()
+
+
+@atexit.register
+def _close_open_schedulers() -> None:
+    here = threading.get_ident()
+    for sched in reversed(list(_OPEN.values())):
+        if sched._closed or sched._thread != here or sched._in_loop():
+            continue  # another thread's (that thread may still be running it)
+        try:
+            sched.close()
+        except BaseException:  # exiting anyway: report it, close the others
+            logger.exception("closing %r at interpreter exit failed", sched)

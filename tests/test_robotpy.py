@@ -8,6 +8,7 @@ own ``CommandScheduler`` (the simulated driver station enabled) and a ``SyncSche
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -409,6 +410,14 @@ def test_the_benchmark_row_measures_both_sides() -> None:
     assert min(cost.ivy_us, cost.commands2_us, cost.ivy_async_us) > 0
 
 
+def test_the_idle_benchmark_row_measures_both_sides() -> None:
+    from benchmarks.bench_robotpy import measure_idle
+
+    cost = measure_idle(subsystems=2, bindings=2, ticks=5, rounds=1)  # checks every periodic()
+    assert (cost.subsystems, cost.bindings) == (2, 2)
+    assert min(cost.ivy_us, cost.commands2_us, cost.bare_us, cost.async_us) > 0
+
+
 def test_every_public_name_of_the_module_is_in_the_api_reference() -> None:
     import re
     from pathlib import Path
@@ -456,3 +465,71 @@ def test_a_commands2_subsystem_is_labelled_by_its_registered_name() -> None:
     elevator = Elevator()
     elevator.setName("Left elevator")
     assert requirement_label(elevator) == "Left elevator"
+
+
+def test_a_run_commands2_starts_is_scheduled_at_the_as_commands2_call(
+    sync: SyncScheduler,
+) -> None:
+    log: list[object] = []
+    cmd = counting(log)
+    pressed = {"a": False}
+    Trigger(lambda: pressed["a"]).onTrue(as_commands2(cmd, sync))
+    line = sys._getframe().f_lineno - 1
+    pressed["a"] = True
+    loop(sync)
+    run = sync.run_of(cmd)
+    assert run is not None
+    assert run.scheduled_at == f"{__file__}:{line}"
+
+
+@pytest.mark.anyio
+async def test_a_failing_from_commands2_run_names_the_users_lines(
+    sched: Scheduler, caplog: pytest.LogCaptureFixture
+) -> None:
+    recorder = Recorder(Arm())
+    recorder.fail_at = 1
+    wrapped = from_commands2(recorder)
+    made = f"{__file__}:{sys._getframe().f_lineno - 1}"
+    with caplog.at_level(logging.ERROR, logger="ivy_async"):
+        run = sched.schedule(wrapped)
+        scheduled = f"{__file__}:{sys._getframe().f_lineno - 1}"
+        await sched.tick()
+    assert run.state is RunState.FAILED
+    (record,) = [r for r in caplog.records if "failed" in r.getMessage()]
+    assert f"(scheduled at {scheduled}, created at {made})" in record.getMessage()
+
+
+def test_a_tick_first_loop_executes_as_often_as_commands2_from_the_first_loop(
+    sync: SyncScheduler,
+) -> None:
+    # The porting guide's execute() mapping: a run started in a loop runs its start segment and,
+    # in that loop's tick, its next slice. A loop body that ends with `await ctx.tick()` so runs
+    # twice in the first loop; one that begins with it runs once per loop, like execute().
+    counts = {"commands2": 0, "tick last": 0, "tick first": 0}
+
+    class Execute(commands2.Command):
+        def execute(self) -> None:
+            counts["commands2"] += 1
+
+    async def tick_last(ctx: Context) -> None:
+        while True:
+            counts["tick last"] += 1
+            await ctx.tick()
+
+    async def tick_first(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+            counts["tick first"] += 1
+
+    pressed = {"a": False}
+    trigger = Trigger(lambda: pressed["a"])
+    trigger.onTrue(Execute())  # type: ignore[no-untyped-call]
+    trigger.onTrue(as_commands2(Command(tick_last, name="tick last"), sync))
+    trigger.onTrue(as_commands2(Command(tick_first, name="tick first"), sync))
+    loop(sync)
+    pressed["a"] = True
+    loop(sync)
+    assert counts == {"commands2": 1, "tick last": 2, "tick first": 1}
+    for _ in range(3):
+        loop(sync)
+    assert counts == {"commands2": 4, "tick last": 5, "tick first": 4}

@@ -17,6 +17,11 @@ Invariants (true between any two lines of user code)
   front and swept when they are most of the heap. ``_wanted[r]`` counts the waiters that want
   ``r``, parked in its line or not. A line with nobody parked in it is dropped.
 - Release is owner-checked: a run only ever releases requirements it holds itself.
+- Nothing here depends on hash order or addresses: a run's requirements are walked in the order
+  they were declared (``Requirements``), runs are kept in insertion-ordered dicts, and every heap
+  entry is unique by (priority, arrival). So ``holders`` lists a newcomer's holders in the order
+  of the requirement each holds first, which is the order they are interrupted in and, among
+  equal priorities, which one it is "blocked by" or "queued behind".
 
 Prior art and the choices made
 ------------------------------

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Protocol, TypeVar, overload
 from ._current import current_target
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import CommandTypeError, IvyTypeError
+from ._requirements import Requirements
 from ._validate import (
     callable_name,
     check_async_body,
@@ -48,6 +49,8 @@ Body = Callable[["Context"], Coroutine[Any, Any, None]]
 EndHook = Callable[[EndCondition], Awaitable[None] | None]
 ResumeHook = Callable[[], Awaitable[None] | None]
 C = TypeVar("C", bound="Command")
+
+_NO_REQUIREMENTS = Requirements()
 
 Step = bool | float
 """What a step program says after each step: ``True`` finished, ``False`` step again at the next
@@ -230,7 +233,7 @@ class Command:
         factory: Callable[[Run], StepProgram],
         *,
         name: str,
-        requires: frozenset[Hashable] = frozenset(),
+        requires: Requirements = _NO_REQUIREMENTS,
         priority: int = 0,
     ) -> Command:
         """Internal constructor for utilities and compositions that run as step programs."""
@@ -242,7 +245,7 @@ class Command:
         body: Body,
         *,
         name: str,
-        requires: frozenset[Hashable] = frozenset(),
+        requires: Requirements = _NO_REQUIREMENTS,
         priority: int = 0,
     ) -> Command:
         """Internal constructor for compositions that run as a coroutine body."""
@@ -258,7 +261,9 @@ class Command:
 
     @property
     def requires(self) -> frozenset[Hashable]:
-        """The requirements (subsystems) this command drives."""
+        """The requirements (subsystems) this command drives: a frozenset that iterates in the
+        order they were declared (duplicates dropped), so that every decision walks them in an
+        order that does not change from one process to the next."""
         return self._requires
 
     @property
@@ -493,7 +498,7 @@ _DEFAULTS: dict[str, object] = {
     "_finally": (),
     "_lifecycle": None,
     "_program_factory": None,
-    "_requires": frozenset(),
+    "_requires": _NO_REQUIREMENTS,
     "_priority": 0,
     "_interrupted": InterruptedBehavior.END,
     "_blocked": BlockedBehavior.CANCEL,
@@ -590,7 +595,7 @@ def _make_activation(cmd: Command, run: Run) -> Activation:
 def _internal(
     cls: type[Command],
     name: str,
-    requires: frozenset[Hashable],
+    requires: Requirements,
     priority: int,
     *,
     body: Body | None = None,

@@ -37,6 +37,7 @@ from ._context import run_inline
 from ._enums import GroupKind
 from ._errors import CompositionError, IvyTypeError, IvyValueError
 from ._events import requirement_label
+from ._requirements import Requirements, union_of
 from ._steps import Choose, GroupProgram, SequenceProgram, is_step
 from ._validate import callable_name
 
@@ -62,8 +63,8 @@ def _children(kind: str, commands: tuple[object, ...]) -> tuple[Command, ...]:
     return tuple(check_command(c, f"{kind}(): argument {i + 1}") for i, c in enumerate(commands))
 
 
-def _union(options: Iterable[Command]) -> frozenset[Hashable]:
-    return frozenset().union(*(c.requires for c in options))
+def _union(options: Iterable[Command]) -> Requirements:
+    return union_of(c.requires for c in options)  # in the children's order, not hash order
 
 
 def _top(options: Iterable[Command]) -> int:

@@ -13,6 +13,7 @@ from collections.abc import Callable, Hashable, Iterable
 from typing import Any, TypeVar
 
 from ._errors import IvyTypeError, IvyValueError, RequirementError
+from ._requirements import Requirements
 
 E = TypeVar("E", bound=enum.Enum)
 
@@ -88,7 +89,7 @@ def _numbered_label(requirement: object) -> str:
     return known
 
 
-def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:
+def check_requirements(reqs: object, where: str) -> Requirements:
     if isinstance(reqs, (str, bytes)) or not isinstance(reqs, Iterable):
         # A lone requirement is the common mistake: `requires=arm` instead of `requires=(arm,)`.
         reqs = (reqs,)
@@ -105,7 +106,7 @@ def check_requirements(reqs: object, where: str) -> frozenset[Hashable]:
         # Number a plain subsystem's label now, in the order commands are made, so that
         # `Elevator` and `Elevator#2` do not depend on which one a trace happens to see first.
         requirement_label(req)
-    return frozenset(out)
+    return Requirements(out)  # walked in the order declared, never in hash order
 
 
 def check_priority(value: object, where: str) -> int:

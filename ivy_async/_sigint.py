@@ -1,4 +1,4 @@
-"""Ctrl+C that lands in ivy_async's own bookkeeping waits for a safe point instead.
+"""Ctrl+C: deferred out of ivy_async's own bookkeeping, and never lost in code that holds the loop.
 
 Python raises ``KeyboardInterrupt`` wherever the main thread happens to be. In command code that
 is right (it stops a stuck body). Inside the scheduler's bookkeeping it is not: raised between two
@@ -6,19 +6,43 @@ updates of a count (``TickGate.release`` marking a strand owed before the tick a
 busy count, say), it leaves that count wrong, and the shutdown waits for it forever with every
 end hook already called. [`SyncScheduler`][ivy_async.sync.SyncScheduler] has its own handler for
 this; on trio, `guard_trio_sigint` wraps trio's.
+
+The other way a Ctrl+C fails is that it is never delivered at all, while a command holds the
+event loop and never gives it back:
+
+- asyncio's runner turns the first SIGINT into a cancellation of its main task, which waits for
+  the loop to run a callback: a body spinning in ``while ...: pass`` never lets it.
+- A ``KeyboardInterrupt`` raised inside a finaliser is swallowed ("Exception ignored in ...").
+  A loop that forgot the ``await`` of ``ctx.tick()`` makes and drops a coroutine per turn, and
+  Python's "never awaited" warning runs Python code inside each one's finaliser: a signal that
+  lands there raises into the finaliser and is lost.
+
+Both are a pending, undelivered interrupt, which is a stall: every Ctrl+C is noted here
+(`note_interrupt`: from the asyncio runner's handler, which `watch_interrupts` wraps, from
+``guard_trio_sigint``'s, and from ``sys.unraisablehook`` for one swallowed), and the stall watchdog
+(`ivy_async._watchdog`) raises ``KeyboardInterrupt`` inside the user code that still holds the
+loop, the way it raises ``StallError`` there.
 """
 
 from __future__ import annotations
 
+import functools
 import signal
 import sys
 import sysconfig
 import threading
 from collections.abc import Callable
+from time import perf_counter
 from types import FrameType
 from typing import Any
 
-__all__ = ["guard_trio_sigint", "in_command_code"]
+__all__ = [
+    "guard_trio_sigint",
+    "in_command_code",
+    "interrupt_at",
+    "note_interrupt",
+    "watch_interrupts",
+]
 
 # Modules whose code keeps the scheduler's and the event loop's bookkeeping: Ctrl+C waits for a
 # point between two callbacks rather than interrupting them. (ivy_async.examples is user code.)
@@ -67,6 +91,7 @@ def guard_trio_sigint() -> Callable[[], None] | None:
         trio_handler(signum, sys._getframe())  # a protected frame: trio defers it
 
     def handler(signum: int, frame: FrameType | None) -> None:
+        note_interrupt()
         if in_command_code(frame):
             trio_handler(signum, frame)
         else:
@@ -79,3 +104,139 @@ def guard_trio_sigint() -> Callable[[], None] | None:
             signal.signal(signal.SIGINT, trio_handler)
 
     return undo
+
+
+# -- interrupts that are not delivered -------------------------------------------------------------
+
+
+class _Interrupts:
+    """The process's last Ctrl+C, and who watches for it (a stall watchdog per open scheduler)."""
+
+    __slots__ = ("at", "before", "watchers")
+
+    def __init__(self) -> None:
+        self.at: float | None = None  # perf_counter() of the last Ctrl+C noted
+        self.watchers = 0
+        self.before: Callable[[Any], Any] | None = None  # the unraisable hook we wrapped
+
+
+_INTERRUPTS = _Interrupts()
+
+
+def note_interrupt() -> None:
+    """A Ctrl+C arrived (or its ``KeyboardInterrupt`` was swallowed): the watchdogs deliver it
+    if the event loop stays held. A plain attribute store: safe in a signal handler."""
+    _INTERRUPTS.at = perf_counter()
+
+
+def interrupt_at() -> float | None:
+    """``perf_counter()`` when the last Ctrl+C was noted, or None (none while anyone watched)."""
+    return _INTERRUPTS.at
+
+
+def _unraisable(unraisable: Any) -> None:
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        note_interrupt()  # lost in a finaliser: still pending
+        if threading.current_thread() is threading.main_thread():
+            _raise_again_in(sys._getframe(1))
+    before = _INTERRUPTS.before or sys.__unraisablehook__
+    before(unraisable)
+
+
+def _raise_again_in(frame: FrameType | None) -> None:
+    """A finaliser swallowed a ``KeyboardInterrupt`` while ``frame`` (the code that dropped the
+    object) ran: raise it again at that code's next line, if it is command code.
+
+    The finaliser ran inside the user's own frame (a dropped coroutine's "never awaited"
+    warning, say), so that frame's next line event is the first point where the interrupt can
+    land and stay. A frame's own trace function gets that event; one is installed on it only
+    (with a global one that traces nothing new, when none is set), and both go at once.
+    """
+    while frame is not None:  # out of the standard library (and trio) to the code that ran
+        module = frame.f_globals.get("__name__", "")
+        if module.partition(".")[0] not in _TRANSPARENT and not frame.f_code.co_filename.startswith(
+            _STDLIB
+        ):
+            break
+        frame = frame.f_back
+    if frame is None or not in_command_code(frame):
+        return  # ivy_async's or the loop's code: the stall watchdog delivers it
+    before = sys.gettrace()
+    target = frame
+
+    def raise_here(frame: FrameType, event: str, arg: Any) -> Any:
+        target.f_trace = None
+        if before is None:
+            sys.settrace(None)
+        raise KeyboardInterrupt
+
+    target.f_trace = raise_here
+    target.f_trace_lines = True
+    if before is None:
+        sys.settrace(_trace_nothing_new)
+
+
+def _trace_nothing_new(frame: FrameType, event: str, arg: Any) -> None:
+    return None  # frames called from now on are not traced
+
+
+def _is_asyncio_runners(handler: object) -> bool:
+    """Is ``handler`` the SIGINT handler of ``asyncio.Runner`` (``asyncio.run``, anyio)?"""
+    if not isinstance(handler, functools.partial):
+        return False
+    runner = getattr(handler.func, "__self__", None)
+    asyncio = sys.modules.get("asyncio")
+    cls = getattr(asyncio, "Runner", None)  # Python 3.11 on
+    return cls is not None and isinstance(runner, cls)
+
+
+def watch_interrupts() -> Callable[[], None]:
+    """Note every Ctrl+C from now on (see the module docstring); return the undo.
+
+    Wraps ``sys.unraisablehook`` (for an interrupt swallowed by a finaliser) and, in the main
+    thread, the asyncio runner's SIGINT handler (which only cancels its main task). Every other
+    handler is left alone: Python's default one raises at once (a swallowed raise reaches the
+    unraisable hook), ivy_async's own ones note it themselves, and a handler of the user's own
+    decides for itself what Ctrl+C means.
+    """
+    state = _INTERRUPTS
+    if not state.watchers:
+        state.at = None  # a Ctrl+C noted while nobody watched is over
+        if sys.unraisablehook is not _unraisable:
+            state.before = sys.unraisablehook
+            sys.unraisablehook = _unraisable
+    state.watchers += 1
+    unwrap = _wrap_runner_sigint()
+
+    def undo() -> None:
+        if unwrap is not None:
+            unwrap()
+        state.watchers -= 1
+        if not state.watchers:
+            state.at = None
+            if sys.unraisablehook is _unraisable:
+                sys.unraisablehook = state.before or sys.__unraisablehook__
+                state.before = None
+
+    return undo
+
+
+def _wrap_runner_sigint() -> Callable[[], None] | None:
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    runners: Any = signal.getsignal(signal.SIGINT)
+    if not _is_asyncio_runners(runners):
+        return None
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        note_interrupt()
+        runners(signum, frame)
+
+    signal.signal(signal.SIGINT, handler)
+
+    def unwrap() -> None:
+        main = threading.current_thread() is threading.main_thread()
+        if main and signal.getsignal(signal.SIGINT) is handler:
+            signal.signal(signal.SIGINT, runners)
+
+    return unwrap

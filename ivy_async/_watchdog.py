@@ -56,6 +56,20 @@ call is reported only if the slice goes on holding the loop for a threshold afte
 A caught exception (``except Exception:`` around the stalled loop) is raised again after every
 further threshold the hold lasts.
 
+Delivering a Ctrl+C that is stuck
+---------------------------------
+A Ctrl+C that arrives while a command holds the loop can stay undelivered for as long as the
+hold lasts (asyncio's runner waits for the loop to cancel its main task; a ``KeyboardInterrupt``
+raised inside a finaliser is swallowed; see ``ivy_async._sigint``, which notes every one). The
+watchdog treats it as a stall: once a hold that began before the interrupt is still held
+`INTERRUPT_GRACE` after it, it raises ``KeyboardInterrupt`` inside the user code that holds the
+loop, by the same protocol as a ``StallError`` but only where the innermost frame is user code
+(a frame of the standard library on top may be a finaliser, which would swallow it again; after
+another `INTERRUPT_GRACE` a user frame anywhere outside the standard library will do). A hold
+that began after the interrupt (the shutdown it started, say) is left `INTERRUPT_LATE` or the
+threshold, whichever is longer, before it is interrupted: end hooks must run. Only a loop on the
+main thread is interrupted (Python delivers Ctrl+C there), whatever ``stall_action`` says.
+
 Invariants
 ----------
 - Only the loop thread writes ``who``, ``what`` and ``since``; only this thread raises.
@@ -77,7 +91,7 @@ import threading
 import time
 import types
 from collections import deque
-from collections.abc import Awaitable, Generator
+from collections.abc import Awaitable, Callable, Generator
 from dataclasses import dataclass
 from importlib.util import find_spec
 from time import perf_counter
@@ -91,6 +105,7 @@ from ._errors import (
     withdraw_stall_details,
 )
 from ._events import Stalled
+from ._sigint import interrupt_at, watch_interrupts
 
 if TYPE_CHECKING:
     from ._run import Run
@@ -110,6 +125,14 @@ DEFAULT_MANUAL_THRESHOLD = 0.1
 """The stall threshold of a manually ticked scheduler (and the sync bridge), in seconds."""
 
 _MIN_INTERVAL = 0.001  # the thread never wakes more often than this, whatever the threshold
+
+INTERRUPT_GRACE = 0.1
+"""Seconds a hold may go on after a Ctrl+C before the watchdog raises it inside (see above)."""
+
+INTERRUPT_LATE = 0.5
+"""The least a hold that began after a Ctrl+C may last before it is interrupted too."""
+
+_INTERRUPT_LOOK = 0.005  # how often the thread looks while a Ctrl+C is pending
 
 
 def check_stall_options(
@@ -323,12 +346,15 @@ class Watchdog:
 
     __slots__ = (
         "_lock",
+        "_loop_is_main",
         "_loop_native",
         "_loop_thread",
         "_pending",
         "_sched",
+        "_started_at",
         "_stopped",
         "_thread",
+        "_unwatch_interrupts",
         "_wake",
         "fail",
         "since",
@@ -351,6 +377,9 @@ class Watchdog:
         self._stopped = False
         self._loop_thread = 0
         self._loop_native = 0
+        self._loop_is_main = False
+        self._started_at = 0.0
+        self._unwatch_interrupts: Callable[[], None] | None = None
         self._thread: threading.Thread | None = None
 
     # -- the loop thread's side ------------------------------------------------------------------
@@ -359,6 +388,9 @@ class Watchdog:
         """Watch the calling thread (the event loop's) from now on."""
         self._loop_thread = threading.get_ident()
         self._loop_native = threading.get_native_id()
+        self._loop_is_main = threading.current_thread() is threading.main_thread()
+        self._started_at = perf_counter()
+        self._unwatch_interrupts = watch_interrupts()
         self._thread = threading.Thread(
             target=self._watch, name="ivy_async stall watchdog", daemon=True
         )
@@ -373,6 +405,9 @@ class Watchdog:
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout=1.0)
         self._thread = None
+        unwatch, self._unwatch_interrupts = self._unwatch_interrupts, None
+        if unwatch is not None:
+            unwatch()
 
     def enter(self, who: Run | str, what: str | None) -> tuple[Run | str | None, str | None]:
         """The loop thread starts executing ``who``'s ``what``; returns what to give back."""
@@ -449,12 +484,16 @@ class Watchdog:
         seen = last_look = 0.0  # how long the hold has been seen held; when it was last looked at
         report: _Report | None = None  # the last hold reported
         retry_at = 0.0  # when to raise into that hold (again), with stall_action="fail"
+        interrupt_retry = 0.0  # when to raise a pending Ctrl+C into a hold again
         try:
-            while not self._wake.wait(interval):
+            while not self._wake.wait(interval if interrupt_at() is None else _INTERRUPT_LOOK):
                 now = perf_counter()
                 who, what, since = self.who, self.what, self.since
                 if who is None:
                     continue
+                due = now >= interrupt_retry and self._interrupt_due(since, now)
+                if due and self._deliver_interrupt(who, since, now):
+                    interrupt_retry = perf_counter() + max(self.threshold, INTERRUPT_GRACE)
                 lost = waited.since_last()
                 if since != watched_since:
                     watched_since, seen = since, min(max(now - since - lost, 0.0), gap)
@@ -480,6 +519,50 @@ class Watchdog:
             logger.exception("the ivy_async stall watchdog failed; stalls are no longer reported")
         finally:
             waited.close()
+
+    def _interrupt_due(self, since: float, now: float) -> bool:
+        """Is a Ctrl+C pending that the hold which began at ``since`` has kept from arriving?"""
+        at = interrupt_at()
+        if at is None or at < self._started_at or not self._loop_is_main:
+            return False
+        if since <= at:
+            return now - at >= INTERRUPT_GRACE
+        return now - since >= max(self.threshold, INTERRUPT_LATE)
+
+    def _deliver_interrupt(self, who: Run | str, since: float, now: float) -> bool:
+        """Raise ``KeyboardInterrupt`` in the loop thread if it is still in this hold's user code
+        (the protocol of `_raise`); True if it was raised."""
+        at = interrupt_at()
+        # A frame of the standard library on top may be a finaliser's: only a user frame will do,
+        # until the hold has outlasted another grace (then any user code under it).
+        strict = at is None or now - max(at, since) < 2 * INTERRUPT_GRACE
+        thread = self._loop_thread
+        raise_in = ctypes.pythonapi.PyThreadState_SetAsyncExc
+        args = (ctypes.c_ulong(thread), ctypes.py_object(KeyboardInterrupt))
+        safe = sys.getswitchinterval() / 5
+        with self._lock:
+            time.sleep(0.0001)  # give the GIL up, so as to hold it afresh
+            fresh = perf_counter()
+            frame = sys._current_frames().get(thread)
+            if self._stopped or self.who is not who or self.since != since or frame is None:
+                return False
+            if strict:
+                if _kind(frame.f_code.co_filename) not in (_USER, _INSTALLED):
+                    return False
+            elif not site_of(frame).raisable:
+                return False
+            if perf_counter() - fresh > safe:
+                return False
+            raise_in(*args)  # nothing between the clock's read and here can hand the GIL over
+        site = site_of(frame)
+        logger.warning(
+            "Ctrl+C: %s held the event loop, so the interrupt could not arrive; raised "
+            "KeyboardInterrupt at %s in %s()",
+            f"command {who.command.name!r}" if not isinstance(who, str) else f"the tick's {who}",
+            site.where,
+            site.function,
+        )
+        return True
 
     def _log(self, report: _Report) -> None:
         if report.run is not None:

@@ -219,3 +219,110 @@ def test_output_before_ready_is_kept_and_the_signal_still_sent(tmp_path: Path) -
 
 def test_ctrl_c_in_the_schedulers_bookkeeping_is_deferred_on_trio(tmp_path: Path) -> None:
     check(*interrupt(tmp_path, IN_BOOKKEEPING, send=False))
+
+
+# -- stuck bodies: a Ctrl+C that could not arrive is delivered into the stuck code --------------
+#
+# Two bodies that never give the event loop back once they are "ready": one spins in a
+# `while` with no await (asyncio's runner only cancels its main task on the first SIGINT, which
+# waits for a loop callback that never comes), one forgot the `await` of `ctx.tick()` (each
+# turn drops a coroutine whose "never awaited" warning runs inside its finaliser, where a
+# KeyboardInterrupt is swallowed). One SIGINT must stop either, with every end hook run.
+
+STUCK_BODIES = {
+    "busy": """
+async def stuck_body(ctx):
+    motors["arm"] = 0.5
+    await ctx.tick()
+    print("ready", flush=True)
+    spins = 0
+    while motors["arm"] > 0:
+        spins += 1
+""",
+    "forgotten-await": """
+async def stuck_body(ctx):
+    motors["arm"] = 0.5
+    await ctx.tick()
+    print("ready", flush=True)
+    while motors["arm"] > 0:
+        ctx.tick()  # the await forgotten
+""",
+}
+
+STUCK = """
+STUCK = Command(stuck_body, name="arm", requires="arm", on_end=stop("arm"))
+"""
+
+STUCK_PERIODIC = """
+import anyio
+from ivy_async import Scheduler
+
+
+async def main():
+    async with Scheduler(period=0.02) as sched:
+        sched.schedule(DRIVE)
+        sched.schedule(STUCK)
+        await anyio.sleep_forever()
+
+try:
+    anyio.run(main, backend=sys.argv[1])
+finally:
+    print("motors", motors, flush=True)
+"""
+
+STUCK_SYNC = """
+import time
+from ivy_async.sync import SyncScheduler
+
+try:
+    with SyncScheduler() as sched:
+        sched.schedule(DRIVE)
+        sched.schedule(STUCK)
+        while True:
+            sched.tick()
+            time.sleep(0.001)
+finally:
+    print("motors", motors, flush=True)
+"""
+
+LOOPS = {"asyncio": STUCK_PERIODIC, "trio": STUCK_PERIODIC, "sync": STUCK_SYNC}
+
+# The bound asserted on a loaded machine (seven test processes on two cores); the figures seen
+# are far below it (about 0.2 s on asyncio, where the watchdog delivers the interrupt).
+STUCK_EXIT_BOUND = 3.0
+
+
+def stop_stuck(tmp_path: Path, loop: str, body: str) -> tuple[float, str]:
+    args = () if loop == "sync" else (loop,)
+    program = STUCK_BODIES[body] + STUCK + LOOPS[loop]
+    return interrupt(tmp_path, program, *args)
+
+
+def check_stuck(elapsed: float, out: str) -> None:
+    assert elapsed < STUCK_EXIT_BOUND, out
+    ends = sorted(line.split()[1] for line in out.splitlines() if line.startswith("end "))
+    assert ends == ["arm", "drive"], out  # every end hook, exactly once
+    assert "end arm ERROR" in out, out  # the interrupt was raised inside the stuck body
+    assert "motors {'arm': 0.0, 'drive': 0.0}" in out, out
+    assert "KeyboardInterrupt" in out, out
+
+
+@pytest.mark.parametrize("body", list(STUCK_BODIES))
+@pytest.mark.parametrize("loop", list(LOOPS))
+def test_one_ctrl_c_stops_a_body_that_never_yields(tmp_path: Path, loop: str, body: str) -> None:
+    check_stuck(*stop_stuck(tmp_path, loop, body))
+
+
+STUCK_TRIES = 10
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("body", list(STUCK_BODIES))
+@pytest.mark.parametrize("loop", list(LOOPS))
+def test_one_ctrl_c_stops_a_stuck_body_every_time(tmp_path: Path, loop: str, body: str) -> None:
+    times = []
+    for _ in range(STUCK_TRIES):
+        elapsed, out = stop_stuck(tmp_path, loop, body)
+        check_stuck(elapsed, out)
+        times.append(elapsed)
+    print(f"{loop} {body}: exit after SIGINT, s: " + " ".join(f"{t:.3f}" for t in times))

@@ -48,7 +48,6 @@ from typing import Any
 
 try:
     import ntcore
-    import wpiutil
     from wpiutil import log as wpilog
 except ImportError as exc:  # pragma: no cover - the nt extra is installed wherever tests run
     raise ImportError(
@@ -56,6 +55,7 @@ except ImportError as exc:  # pragma: no cover - the nt extra is installed where
         "pip install 'ivy-async[nt]'"
     ) from exc
 
+from ._datalog import DataLogFile
 from ._errors import IvyTypeError, IvyValueError
 from ._mirror import Kind, Mirror, Sink, Value, check_rate, check_table, scheduler_of
 from ._scheduler import Scheduler
@@ -231,13 +231,16 @@ class _LogSink(Sink):
     final_update = True
 
     def __init__(self, path: Path, table: str, start: float) -> None:
-        self._log = wpiutil.DataLogWriter(str(path), "ivy_async")
+        # Flushed by size too: a burst between two updates would fill the writer's buffers,
+        # and it then blocks for good (see _datalog).
+        self._log = DataLogFile(path, "ivy_async")
         self._table = table
         self._start = start
         self._entries: dict[str, Any] = {}
         self._events = wpilog.StringLogEntry(
-            self._log, f"{table}/events", timestamp=self._us(start)
+            self._log.writer, f"{table}/events", timestamp=self._us(start)
         )
+        self._log.wrote(DataLogFile.START)
 
     def _us(self, time: float) -> int:
         # Microseconds of scheduler time since the log began; 0 would mean "now" to DataLog.
@@ -248,17 +251,19 @@ class _LogSink(Sink):
         entry = self._entries.get(key)
         if entry is None:
             entry = self._entries[key] = _LOG_ENTRIES[kind](
-                self._log, f"{self._table}/{key}", timestamp=ts
+                self._log.writer, f"{self._table}/{key}", timestamp=ts
             )
-        entry.append(value, ts)
+            self._log.wrote(DataLogFile.START + 4 * len(key))
+        self._log.append(entry, value, ts)
 
     def drop(self, key: str, time: float) -> None:
         entry = self._entries.pop(key, None)
         if entry is not None:
             entry.finish(self._us(time))
+            self._log.wrote(DataLogFile.START)
 
     def event(self, text: str, time: float) -> None:
-        self._events.append(text, self._us(time))
+        self._log.append(self._events, text, self._us(time))
 
     def flush(self) -> None:
         self._log.flush()
@@ -266,8 +271,7 @@ class _LogSink(Sink):
     def close(self, time: float) -> None:
         self._entries.clear()
         del self._events
-        self._log.flush()
-        self._log.stop()
+        self._log.close()
 
 
 _LOG_ENTRIES: dict[Kind, Callable[..., Any]] = {
@@ -312,7 +316,8 @@ def log_to_wpilog(
     Entries are named like the NetworkTables topics (``/ivy/requirements/arm/holder``...), minus
     the dashboard plumbing (``.type``, ``Cancel``). Timestamps are scheduler time since the log
     began, so a match replayed on a virtual clock shows match time. The file is flushed at every
-    update and closed with the scheduler (or `close`):
+    update, and whenever 256 KiB have been written since the last flush (so a burst of events
+    between two updates never blocks the loop), and closed with the scheduler (or `close`):
 
         recorder = nt.log_to_wpilog(sched, "logs/match-12.wpilog")
     """

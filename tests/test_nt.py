@@ -529,3 +529,78 @@ def test_the_publish_benchmark_runs_and_a_quiet_tick_pays_little(
     assert all(cost.update_tick > 0 for sink, cost in costs.items() if sink != "none")
     parts = bench.quiet_parts(number=2000)
     assert 0 < parts.check < 20e-6  # a clock read and a comparison, not an update
+
+
+# -- a burst between two updates never blocks the writer -----------------------------------------
+
+BURST = 20_000
+
+
+@pytest.mark.parametrize("backend", ["asyncio", "trio"])
+def test_a_burst_of_schedules_between_two_updates_is_written_not_frozen(
+    tmp_path: Path, backend: str
+) -> None:
+    # robotpy-wpiutil's writer blocks for good once about 1 MiB waits unflushed: 20,000
+    # schedules with no tick between used to hang here, with a 0-byte file. In a subprocess,
+    # under a timeout, since the bug is a hang.
+    script = textwrap.dedent(
+        f"""
+        import anyio
+        from ivy_async import Command, Scheduler, nt
+        from ivy_async.testing import VirtualClock
+
+        async def body(ctx):
+            await ctx.tick()
+
+        async def main():
+            async with Scheduler(period=None, clock=VirtualClock(), stall_threshold=None) as s:
+                nt.log_to_wpilog(s, "burst.wpilog")
+                for i in range({BURST}):
+                    s.schedule(Command(body, name=f"command {{i}}"))
+                await s.tick()
+                await s.tick()
+            print("stopped", flush=True)
+
+        anyio.run(main, backend={backend!r})
+        """
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)},
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "stopped\n"
+    path = tmp_path / "burst.wpilog"
+    assert path.stat().st_size > 1_000_000
+    records, _, header = read_wpilog(path)
+    assert header == "ivy_async"
+    events = values(records, "/ivy/events")
+    assert sum(1 for text in events if text.endswith(" scheduled")) == BURST
+    assert sum(1 for text in events if text.endswith(" finished")) == BURST
+
+
+def test_the_data_log_file_flushes_by_size(tmp_path: Path) -> None:
+    from ivy_async._datalog import DataLogFile, record_size
+
+    log = DataLogFile(tmp_path / "sized.wpilog", "sized")
+    entry = wpilog.StringLogEntry(log.writer, "/t/text", 1)
+    log.wrote(DataLogFile.START)
+    most = 0
+    text = "x" * 200
+    for i in range(20_000):  # 4 MB of records: far past what the writer holds unflushed
+        log.append(entry, text, i + 1)
+        most = max(most, log.pending)
+    assert most < DataLogFile.FLUSH_BYTES + record_size(text)
+    assert log.pending < DataLogFile.FLUSH_BYTES
+    del entry
+    log.close()
+    records, _, header = read_wpilog(tmp_path / "sized.wpilog")
+    assert header == "sized"
+    assert len(records["/t/text"]) == 20_000
+    assert record_size("é") == 17 + 4
+    assert record_size(["ab", "c"]) == 17 + (8 + 4) + (4 + 4)
+    assert record_size(1.5) == record_size(True) == 25

@@ -821,3 +821,42 @@ async def test_the_watchdog_never_raises_into_ivy_asyncs_own_code() -> None:
     [site] = sites
     assert not site.raisable
     assert site.where == "<no user code>"  # ivy_async's task ran the hook: no user code below
+
+
+# -- the parts a report names are the parts the docs list -----------------------------------------
+
+
+def documented_parts() -> set[str]:
+    """The values of ``Stalled.what`` that docs/reliability.md lists (its backticked words)."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "reliability.md").read_text()
+    text = " ".join(text.split())  # one line: the paragraph wraps anywhere
+    start = text.index("The part is what `Stalled.what` holds:")
+    sentence = text[start : text.index(" This holds for every way of", start)]
+    return set(re.findall(r"`([^`]+)`", sentence)) - {"Stalled.what", "lazy"}
+
+
+async def test_a_start_segment_is_reported_as_a_part_the_docs_list(stalls: StallLog) -> None:
+    reported: list[str] = []
+
+    async def home(ctx: Context) -> None:
+        hold_until_reported(stalls)  # before its first await: the start segment
+        await ctx.tick()
+
+    def start_arm() -> None:
+        hold_until_reported(stalls, reports=2)  # a built command's start
+
+    built = Command.build().named("arm").set_start(start_arm).set_done(lambda: True)
+    async with manual() as sched:
+        sched.events.subscribe(lambda e: reported.append(e.what), Stalled)  # type: ignore[attr-defined]
+        with anyio.fail_after(5):
+            sched.schedule(Command(home, name="home"))
+            await sched.settle()
+            sched.schedule(built)
+            await sched.settle()
+        sched.cancel_all()
+    # A coroutine body is one part from its first line on: its start segment is its `body`.
+    assert reported == ["body", "start"]
+    parts = documented_parts()
+    assert set(reported) <= parts
+    assert {"step", "end(INTERRUPTED)", "resume", "bindings", "wait_until predicates"} <= parts
+    assert "start segment" not in parts

@@ -31,6 +31,7 @@ import signal
 import sys
 import sysconfig
 import threading
+import types
 from collections.abc import Callable
 from time import perf_counter
 from types import FrameType
@@ -149,8 +150,8 @@ def _raise_again_in(frame: FrameType | None) -> None:
 
     The finaliser ran inside the user's own frame (a dropped coroutine's "never awaited"
     warning, say), so that frame's next line event is the first point where the interrupt can
-    land and stay. A frame's own trace function gets that event; one is installed on it only
-    (with a global one that traces nothing new, when none is set), and both go at once.
+    land and stay. A frame's own trace function gets that event: one is set on that frame only
+    (under a global one that traces nothing new, when no tracer runs), and both go at once.
     """
     while frame is not None:  # out of the standard library (and trio) to the code that ran
         module = frame.f_globals.get("__name__", "")
@@ -162,6 +163,10 @@ def _raise_again_in(frame: FrameType | None) -> None:
     if frame is None or not in_command_code(frame):
         return  # ivy_async's or the loop's code: the stall watchdog delivers it
     before = sys.gettrace()
+    if before is not None and not isinstance(before, (types.FunctionType, types.MethodType)):
+        # A tracer written in C (coverage's) never calls a frame's own trace function, and
+        # cannot be put back once replaced: leave the interrupt to the stall watchdog.
+        return
     target = frame
 
     def raise_here(frame: FrameType, event: str, arg: Any) -> Any:
@@ -173,6 +178,8 @@ def _raise_again_in(frame: FrameType | None) -> None:
     target.f_trace = raise_here
     target.f_trace_lines = True
     if before is None:
+        # A frame's own trace function is called only under a global one: this one traces
+        # nothing new meanwhile.
         sys.settrace(_trace_nothing_new)
 
 

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -326,3 +327,139 @@ def test_one_ctrl_c_stops_a_stuck_body_every_time(tmp_path: Path, loop: str, bod
         check_stuck(elapsed, out)
         times.append(elapsed)
     print(f"{loop} {body}: exit after SIGINT, s: " + " ".join(f"{t:.3f}" for t in times))
+
+
+# -- in this process: the pieces that deliver a stuck interrupt -----------------------------------
+
+
+@pytest.fixture
+def python_sigint() -> Iterator[None]:
+    """Python's own SIGINT handler, whatever the test runner left installed."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+SWALLOWED = """
+import sys
+from ivy_async._sigint import interrupt_at, watch_interrupts
+
+swallowed = []
+sys.unraisablehook = swallowed.append  # Python's own would print it
+
+
+class Dropped:
+    def __del__(self):
+        raise KeyboardInterrupt  # Python ignores it: "Exception ignored in ..."
+
+
+lines = []
+undo = watch_interrupts()
+try:
+    Dropped()  # dropped at once; its finaliser's interrupt is swallowed
+    lines.append(1)  # the interrupt is raised again before this line runs
+except KeyboardInterrupt:
+    print("raised again", lines, interrupt_at() is not None, len(swallowed))
+undo()
+print("after", interrupt_at(), sys.gettrace())
+"""
+
+
+def test_an_interrupt_a_finaliser_swallowed_is_raised_at_the_next_line() -> None:
+    # In a child with no tracer running: under coverage's (written in C, which never calls a
+    # frame's own trace function) the watchdog delivers it instead. pytest-cov starts coverage
+    # in a child through these variables.
+    env = {k: v for k, v in os.environ.items() if not k.startswith("COV_CORE_")}
+    done = subprocess.run(
+        [sys.executable, "-c", SWALLOWED], capture_output=True, text=True, timeout=60, env=env
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["raised again [] True 1", "after None None"]
+
+
+def test_an_interrupt_swallowed_in_ivy_asyncs_own_code_is_left_to_the_watchdog(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from ivy_async import _sigint
+
+    swallowed: list[object] = []
+    monkeypatch.setattr(sys, "unraisablehook", swallowed.append)
+    undo = _sigint.watch_interrupts()
+    try:
+        frame = sys._getframe()
+        trace, frame_trace = sys.gettrace(), frame.f_trace  # coverage's, when it runs
+        monkeypatch.setattr(_sigint, "in_command_code", lambda f: False)
+        _sigint._raise_again_in(frame)  # as if the code that dropped it were the scheduler's
+        assert (sys.gettrace(), frame.f_trace) == (trace, frame_trace)  # nothing set to raise
+    finally:
+        undo()
+
+
+@pytest.mark.usefixtures("python_sigint")
+def test_the_asyncio_runners_handler_is_wrapped_while_a_scheduler_is_open() -> None:
+    import asyncio
+
+    from ivy_async import Scheduler
+    from ivy_async._sigint import interrupt_at
+
+    seen: list[object] = []
+
+    async def main() -> None:
+        async with Scheduler(period=None) as sched:
+            handler = signal.getsignal(signal.SIGINT)
+            assert callable(handler)
+            assert getattr(handler, "__module__", "") == "ivy_async._sigint"
+            handler(signal.SIGINT, sys._getframe())  # the runner cancels its main task
+            seen.append(interrupt_at())
+            await sched.settle()
+            await asyncio.sleep(1)  # cancelled here
+            seen.append("not cancelled")
+
+    if sys.version_info < (3, 11):
+        pytest.skip("asyncio.Runner (and its SIGINT handler) is Python 3.11's")
+    else:
+        with asyncio.Runner() as runner, pytest.raises(KeyboardInterrupt):
+            runner.run(main())
+    assert len(seen) == 1
+    assert seen[0] is not None
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+@pytest.mark.parametrize("anyio_backend", ["asyncio", "trio"])
+def test_the_watchdog_raises_a_pending_interrupt_inside_a_stuck_body(anyio_backend: str) -> None:
+    import anyio
+
+    from ivy_async import Command, Context, EndCondition, Scheduler
+    from ivy_async._sigint import note_interrupt
+
+    ends: list[tuple[str, EndCondition]] = []
+
+    def recorded(name: str) -> Callable[[EndCondition], None]:
+        return lambda condition: ends.append((name, condition))
+
+    async def stuck(ctx: Context) -> None:
+        await ctx.tick()
+        note_interrupt()  # a Ctrl+C the event loop would deliver only once this slice ends
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            pass
+
+    async def steady(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    async def main() -> float:
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            async with Scheduler(period=None, stall_threshold=0.05) as sched:
+                sched.schedule(Command(steady, name="steady", on_end=recorded("steady")))
+                sched.schedule(Command(stuck, name="stuck", on_end=recorded("stuck")))
+                await sched.settle()
+                await sched.tick()
+        return time.monotonic() - started
+
+    elapsed = anyio.run(main, backend=anyio_backend)
+    assert elapsed < 5  # raised in, not waited out (the stuck body would hold the loop 10 s)
+    assert sorted(ends) == [("steady", EndCondition.INTERRUPTED), ("stuck", EndCondition.ERROR)]

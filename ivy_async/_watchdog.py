@@ -345,6 +345,7 @@ class Watchdog:
     """
 
     __slots__ = (
+        "_interrupted",
         "_lock",
         "_loop_is_main",
         "_loop_native",
@@ -379,6 +380,7 @@ class Watchdog:
         self._loop_native = 0
         self._loop_is_main = False
         self._started_at = 0.0
+        self._interrupted = (0.0, 0.0)  # (the hold's since, the first Ctrl+C pending in it)
         self._unwatch_interrupts: Callable[[], None] | None = None
         self._thread: threading.Thread | None = None
 
@@ -491,8 +493,8 @@ class Watchdog:
                 who, what, since = self.who, self.what, self.since
                 if who is None:
                     continue
-                due = now >= interrupt_retry and self._interrupt_due(since, now)
-                if due and self._deliver_interrupt(who, since, now):
+                came = self._interrupt_due(since, now) if now >= interrupt_retry else None
+                if came is not None and self._deliver_interrupt(who, since, now, came):
                     interrupt_retry = perf_counter() + max(self.threshold, INTERRUPT_GRACE)
                 lost = waited.since_last()
                 if since != watched_since:
@@ -520,22 +522,27 @@ class Watchdog:
         finally:
             waited.close()
 
-    def _interrupt_due(self, since: float, now: float) -> bool:
-        """Is a Ctrl+C pending that the hold which began at ``since`` has kept from arriving?"""
+    def _interrupt_due(self, since: float, now: float) -> float | None:
+        """If a Ctrl+C is pending that the hold which began at ``since`` has kept from arriving
+        long enough, when it came (the first one in this hold: one swallowed again by a
+        finaliser does not start the wait over)."""
         at = interrupt_at()
         if at is None or at < self._started_at or not self._loop_is_main:
-            return False
-        if since <= at:
-            return now - at >= INTERRUPT_GRACE
-        return now - since >= max(self.threshold, INTERRUPT_LATE)
+            return None
+        held, first = self._interrupted
+        if held != since or first < self._started_at:
+            first = at
+            self._interrupted = (since, at)
+        if since <= first:
+            return first if now - first >= INTERRUPT_GRACE else None
+        return first if now - since >= max(self.threshold, INTERRUPT_LATE) else None
 
-    def _deliver_interrupt(self, who: Run | str, since: float, now: float) -> bool:
+    def _deliver_interrupt(self, who: Run | str, since: float, now: float, at: float) -> bool:
         """Raise ``KeyboardInterrupt`` in the loop thread if it is still in this hold's user code
         (the protocol of `_raise`); True if it was raised."""
-        at = interrupt_at()
         # A frame of the standard library on top may be a finaliser's: only a user frame will do,
         # until the hold has outlasted another grace (then any user code under it).
-        strict = at is None or now - max(at, since) < 2 * INTERRUPT_GRACE
+        strict = now - max(at, since) < 2 * INTERRUPT_GRACE
         thread = self._loop_thread
         raise_in = ctypes.pythonapi.PyThreadState_SetAsyncExc
         args = (ctypes.c_ulong(thread), ctypes.py_object(KeyboardInterrupt))

@@ -361,3 +361,20 @@ async def _noop(ctx: Context) -> None:
 
 if __name__ == "__main__":
     child_main()
+
+
+def test_requirements_meet_plain_sets_on_either_side() -> None:
+    reqs = Requirements(["c", "a"])
+    assert list(reversed(reqs)) == ["a", "c"]
+    assert list({"x"} | reqs)[-2:] == ["c", "a"]  # a plain set's own members come first
+    assert reqs | frozenset() == reqs
+    with pytest.raises(TypeError):
+        reqs | ["x"]  # type: ignore[operator]
+    with pytest.raises(TypeError):
+        reqs & ["x"]  # type: ignore[operator]
+    with pytest.raises(TypeError):
+        reqs - ["x"]  # type: ignore[operator]
+    with pytest.raises(TypeError):
+        ["x"] | reqs  # type: ignore[operator]
+    with pytest.raises(TypeError):
+        ["x"] & reqs  # type: ignore[operator]

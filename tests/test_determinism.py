@@ -366,7 +366,8 @@ if __name__ == "__main__":
 def test_requirements_meet_plain_sets_on_either_side() -> None:
     reqs = Requirements(["c", "a"])
     assert list(reversed(reqs)) == ["a", "c"]
-    assert list({"x"} | reqs)[-2:] == ["c", "a"]  # a plain set's own members come first
+    assert list(frozenset({"x"}) | reqs) == ["x", "c", "a"]  # the plain one's members first
+    assert isinstance(frozenset({"x"}) & reqs, Requirements)
     assert reqs | frozenset() == reqs
     with pytest.raises(TypeError):
         reqs | ["x"]  # type: ignore[operator]

@@ -67,7 +67,8 @@ loop, by the same protocol as a ``StallError`` but only where the innermost fram
 (a frame of the standard library on top may be a finaliser, which would swallow it again; after
 another `INTERRUPT_GRACE` a user frame anywhere outside the standard library will do). A hold
 that began after the interrupt (the shutdown it started, say) is left `INTERRUPT_LATE` or the
-threshold, whichever is longer, before it is interrupted: end hooks must run. Only a loop on the
+threshold, whichever is longer, before it is interrupted: end hooks must run; one that began more
+than 5 s after it is left alone (the program caught the interrupt and went on). Only a loop on the
 main thread is interrupted (Python delivers Ctrl+C there), whatever ``stall_action`` says.
 
 Invariants
@@ -133,6 +134,7 @@ INTERRUPT_LATE = 0.5
 """The least a hold that began after a Ctrl+C may last before it is interrupted too."""
 
 _INTERRUPT_LOOK = 0.005  # how often the thread looks while a Ctrl+C is pending
+_INTERRUPT_WINDOW = 5.0  # a hold that began this long after a Ctrl+C is not the shutdown's
 
 
 def check_stall_options(
@@ -535,6 +537,8 @@ class Watchdog:
             self._interrupted = (since, at)
         if since <= first:
             return first if now - first >= INTERRUPT_GRACE else None
+        if since - first > _INTERRUPT_WINDOW:
+            return None  # long over: the program caught it and went on
         return first if now - since >= max(self.threshold, INTERRUPT_LATE) else None
 
     def _deliver_interrupt(self, who: Run | str, since: float, now: float, at: float) -> bool:

@@ -463,3 +463,37 @@ def test_the_watchdog_raises_a_pending_interrupt_inside_a_stuck_body(anyio_backe
     elapsed = anyio.run(main, backend=anyio_backend)
     assert elapsed < 5  # raised in, not waited out (the stuck body would hold the loop 10 s)
     assert sorted(ends) == [("steady", EndCondition.INTERRUPTED), ("stuck", EndCondition.ERROR)]
+
+
+@pytest.mark.parametrize("anyio_backend", ["asyncio", "trio"])
+def test_a_hold_that_began_after_the_interrupt_is_interrupted_later(anyio_backend: str) -> None:
+    import anyio
+
+    from ivy_async import Command, Context, EndCondition, Scheduler
+    from ivy_async._sigint import note_interrupt
+    from ivy_async._watchdog import INTERRUPT_LATE
+
+    ends: list[EndCondition] = []
+    held: list[float] = []
+
+    async def stuck_later(ctx: Context) -> None:
+        note_interrupt()  # delivered by the loop as it goes on: this slice ends normally
+        await ctx.tick()
+        began = time.monotonic()
+        try:
+            while time.monotonic() < began + 10:
+                pass
+        finally:
+            held.append(time.monotonic() - began)
+
+    async def main() -> None:
+        with pytest.raises(KeyboardInterrupt):
+            async with Scheduler(period=None, stall_threshold=0.05) as sched:
+                sched.schedule(Command(stuck_later, name="later", on_end=ends.append))
+                await sched.settle()
+                await sched.tick()
+
+    anyio.run(main, backend=anyio_backend)
+    assert ends == [EndCondition.ERROR]
+    # Not at the grace of a hold the interrupt landed in: end hooks begun after it may run.
+    assert 0.9 * INTERRUPT_LATE <= held[0] < 5  # (the bound is from the hold's start, just before)

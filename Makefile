@@ -2,7 +2,13 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+# The pinned toolchain (linters, type checker, test, build and docs tools): every install below
+# uses it, and CI runs these targets, so both get the same releases. Each stamp is keyed on
+# pyproject.toml and the constraints together: changing either reinstalls.
+CONSTRAINTS := constraints.txt
+PIP_INSTALL := $(PY) -m pip install --quiet -c $(CONSTRAINTS)
+SETUP_KEY := $(shell cat pyproject.toml $(CONSTRAINTS) | cksum | cut -d' ' -f1)
+STAMP := $(VENV)/.installed-$(SETUP_KEY)
 
 .PHONY: demo test test-long lint bench soak docs clean
 
@@ -16,10 +22,10 @@ define make_venv
 	  $(PY) -m ensurepip --upgrade --default-pip >/dev/null
 endef
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(make_venv)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PIP_INSTALL) --upgrade pip
+	$(PIP_INSTALL) -e '.[dev]'
 	@rm -f $(VENV)/.installed-*
 	@touch $(STAMP)
 
@@ -28,11 +34,11 @@ $(STAMP): pyproject.toml
 # needs matplotlib and none of the toolchain. PIP_NO_COMPILE: byte-compiling every file of numpy
 # and matplotlib at install time costs more than the demo; Python compiles what it imports.
 # The demo draws its timeline with matplotlib (the live view, `--live`, needs the live extra).
-DEMO_STAMP := $(VENV)/.demo-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+DEMO_STAMP := $(VENV)/.demo-$(SETUP_KEY)
 
-$(DEMO_STAMP): pyproject.toml
+$(DEMO_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(make_venv)
-	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PY) -m pip install --quiet -e '.[plot]'
+	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PIP_INSTALL) -e '.[plot]'
 	@rm -f $(VENV)/.demo-*
 	@touch $(DEMO_STAMP)
 
@@ -41,11 +47,11 @@ demo: $(DEMO_STAMP)
 
 # The functional suite needs the test tools and the extras its tests use (plot, live, nt,
 # robotpy), not the linters.
-TEST_STAMP := $(VENV)/.test-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+TEST_STAMP := $(VENV)/.test-$(SETUP_KEY)
 
-$(TEST_STAMP): pyproject.toml
+$(TEST_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(make_venv)
-	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PY) -m pip install --quiet -e '.[test,plot,live,nt,robotpy]'
+	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PIP_INSTALL) -e '.[test,plot,live,nt,robotpy]'
 	@rm -f $(VENV)/.test-*
 	@touch $(TEST_STAMP)
 
@@ -81,13 +87,13 @@ soak: $(STAMP)
 	IVY_STATEFUL_EXAMPLES=10000 IVY_STATEFUL_TIMEOUT=3000 $(PY) -m pytest -q -p no:cacheprovider tests/test_stateful.py
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	$(PIP_INSTALL) -e '.[dev,bench]'
 	$(PY) -m benchmarks
 
-DOCS_STAMP := $(VENV)/.docs-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+DOCS_STAMP := $(VENV)/.docs-$(SETUP_KEY)
 
 $(DOCS_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -e '.[dev,docs]'
+	$(PIP_INSTALL) -e '.[dev,docs]'
 	@rm -f $(VENV)/.docs-*
 	@touch $(DOCS_STAMP)
 

@@ -85,7 +85,9 @@ def ivy_scheduler(request: pytest.FixtureRequest) -> Scheduler:
 
 
 def _make(clock: VirtualClock, options: dict[str, Any]) -> Scheduler:
-    return Scheduler(**{"period": None, **options, "clock": clock})
+    # Typed as Any on purpose: the options are the user's, and Scheduler checks each at once.
+    merged: dict[str, Any] = {"period": None, **options, "clock": clock}
+    return Scheduler(**merged)
 
 
 @pytest.fixture

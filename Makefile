@@ -10,7 +10,7 @@ PIP_INSTALL := $(PY) -m pip install --quiet -c $(CONSTRAINTS)
 SETUP_KEY := $(shell cat pyproject.toml $(CONSTRAINTS) | cksum | cut -d' ' -f1)
 STAMP := $(VENV)/.installed-$(SETUP_KEY)
 
-.PHONY: demo test test-long lint bench soak docs clean
+.PHONY: demo test test-long test-wheel lint bench soak docs clean
 
 # The virtual environment, made fast: without pip's bundled copy (ensurepip installs and
 # byte-compiles pip and setuptools, about 10 s), then pip put in by the system's pip when it
@@ -71,6 +71,30 @@ LONG_STATEFUL_EXAMPLES ?= 2000
 test-long: $(TEST_STAMP)
 	IVY_STATEFUL_EXAMPLES=$(LONG_STATEFUL_EXAMPLES) $(PY) -m pytest -n 2 -p no:cacheprovider \
 	  tests/test_soak.py tests/test_stateful.py
+
+# The package as a user gets it. A copy of the checkout's files (as a fresh clone has them: no
+# build leftovers) is built with `python -m build`: the sdist, and from the sdist the wheel
+# (pinned setuptools, no download). The wheel goes into a fresh venv with the extras the suite
+# uses; then the copy's ivy_async/ is deleted and the functional suite runs from the copy against
+# the installed package, so a module or a data file missing from the wheel fails here. No
+# coverage gate (`make test` has it).
+WHEEL_DIR := build/wheel
+WHEEL_PY := $(WHEEL_DIR)/venv/bin/python
+
+test-wheel:
+	$(make_venv)
+	$(PIP_INSTALL) build setuptools
+	rm -rf $(WHEEL_DIR) && mkdir -p $(WHEEL_DIR)/clone
+	git ls-files -z --cached --others --exclude-standard | xargs -0 cp --parents -t $(WHEEL_DIR)/clone
+	$(PY) -m build --no-isolation --outdir $(WHEEL_DIR)/dist $(WHEEL_DIR)/clone \
+	  >$(WHEEL_DIR)/build.log 2>&1 || { cat $(WHEEL_DIR)/build.log; exit 1; }
+	@ls $(WHEEL_DIR)/dist
+	$(PYTHON) -m venv --without-pip $(WHEEL_DIR)/venv
+	PIP_NO_COMPILE=1 $(PY) -m pip --python $(WHEEL_PY) install --quiet -c $(CONSTRAINTS) \
+	  "$$(ls $(WHEEL_DIR)/dist/*.whl)[test,plot,live,nt,robotpy]"
+	rm -rf $(WHEEL_DIR)/clone/ivy_async $(WHEEL_DIR)/clone/*.egg-info
+	cd $(WHEEL_DIR)/clone && IVY_TEST_INSTALLED=1 IVY_STATEFUL_EXAMPLES=$(STATEFUL_EXAMPLES) \
+	  $(CURDIR)/$(WHEEL_PY) -m pytest -n 2 -m "not long" -p no:cacheprovider
 
 lint: $(STAMP)
 	$(PY) -m ruff check ivy_async tests benchmarks

@@ -94,6 +94,7 @@ __all__ = (
     "wait_until",
 )
 
+# The one place the version is written: pyproject.toml reads it from here at build time.
 __version__ = "0.1.0"
 
 for _name in __all__:

@@ -178,7 +178,9 @@ class Command:
         on_end: EndHook | None = None,
         on_resume: ResumeHook | None = None,
     ) -> None:
-        where = f"Command({name or callable_name(body, type(self).__name__)})"
+        # A lambda body names no command: "Command()", not "Command(Command)".
+        own = "" if type(self) is Command else type(self).__name__
+        where = f"Command({name or callable_name(body, own)})"
         self._lifecycle = None
         self._program_factory = None
         self._body = None

@@ -28,7 +28,7 @@ from ._enums import EndCondition, RunState
 from ._errors import CompositionError, IvyError, RequirementError
 from ._hooks import end_calls
 from ._park import TICK
-from ._validate import check_callable, check_seconds
+from ._validate import check_callable, check_seconds, requirement_names
 
 if TYPE_CHECKING:
     from ._bindings import Binding
@@ -202,7 +202,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
         )
     missing = cmd.requires - run._requires
     if missing:
-        names = ", ".join(sorted(repr(r) for r in missing))
+        names = requirement_names(missing)
         raise RequirementError(
             f"ctx.run({cmd.name!r}) in {run.command.name!r}: the child requires {names}, "
             f"which {run.command.name!r} does not hold; add it with .requiring(...)"

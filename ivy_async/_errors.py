@@ -7,6 +7,7 @@ requirement and the value at fault, built once at construction.
 
 from __future__ import annotations
 
+import inspect
 import threading
 
 __all__ = [
@@ -39,11 +40,68 @@ class CommandTypeError(IvyTypeError):
         self.where = where
         self.call_hint = call_hint
         """``robot.arm_to()`` when ``value`` looks like a function that makes a command."""
-        guess = f"did you mean `{call_hint}`? Otherwise " if call_hint else ""
         super().__init__(
-            f"{where}: expected a Command, got {value!r} ({type(value).__name__}); {guess}"
-            "wrap an async function with @command or build one with Command.build()"
+            f"{where}: expected a Command, got {value!r} ({type(value).__name__}); "
+            + _advice(value, call_hint)
         )
+
+
+_MAKE_ONE = "wrap an async function with @command or build one with Command.build()"
+_RUN_ONCE = "(commands2's `runOnce`)"
+
+
+def _advice(value: object, call_hint: str) -> str:
+    """What to write instead of ``value`` where a command is needed, for the usual mistakes.
+
+    A number: a pause is ``wait(2.0)``, a time limit ``.with_timeout(2.0)``. A plain function
+    that makes a command (its return annotation says ``Command``): call it. One that is an action
+    (annotated ``-> None``, or a lambda): ``instant(fn)`` runs it once as a command. Unannotated:
+    both. Anything else: how a command is made.
+    """
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (
+            f"a number is not a command: to wait {value!r} s, use `wait({value!r})`; to end a "
+            f"command after {value!r} s, `cmd.with_timeout({value!r})`"
+        )
+    plain = inspect.isroutine(value) and not inspect.iscoroutinefunction(value)
+    if not plain or isinstance(value, type):
+        return f"did you mean `{call_hint}`? Otherwise {_MAKE_ONE}" if call_hint else _MAKE_ONE
+    name = getattr(value, "__name__", "")
+    makes, bare = _makes_a_command(value), _takes_no_arguments(value)
+    if name == "<lambda>":
+        if bare:
+            return f"to run a lambda as a command, wrap it: `instant(lambda: ...)` {_RUN_ONCE}"
+        return _MAKE_ONE
+    if makes or not bare or not call_hint:
+        return f"did you mean `{call_hint}`? Otherwise {_MAKE_ONE}" if call_hint else _MAKE_ONE
+    once = f"instant({call_hint.removesuffix('()')})"
+    if makes is False:
+        return f"to run a plain function as a command, wrap it: `{once}` {_RUN_ONCE}"
+    return (
+        f"if `{name}` makes a command, call it: `{call_hint}`; if it is an action, wrap it: "
+        f"`{once}` {_RUN_ONCE}"
+    )
+
+
+def _makes_a_command(fn: object) -> bool | None:
+    """From ``fn``'s return annotation: True for a command, False for anything else, None when
+    it has none (or no signature)."""
+    try:
+        returns = inspect.signature(fn).return_annotation  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    if returns is inspect.Signature.empty:
+        return None
+    text = returns if isinstance(returns, str) else getattr(returns, "__name__", repr(returns))
+    return "Command" in text
+
+
+def _takes_no_arguments(fn: object) -> bool:
+    try:
+        inspect.signature(fn).bind()  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 class IvyValueError(IvyError, ValueError):

@@ -174,6 +174,69 @@ class Snapshot:
                 return req.holder
         return None
 
+    def __str__(self) -> str:
+        """The tables of [`render_snapshot`][ivy_async.live.render_snapshot], in plain text:
+        ``print(sched.snapshot())``.
+
+        >>> print(sched.snapshot())                         # doctest: +SKIP
+        ivy_async at 2.40 s
+        command    state      prio  requires  for     inside / waiting for
+        score      running    1     arm       0.40 s  raise arm
+        hold arm   suspended  0     arm       2.00 s
+        <BLANKLINE>
+        requirement  holder  waiting
+        arm          score   hold arm
+        <BLANKLINE>
+        ticks 120  last 0.05 ms  mean 0.04 ms  max 0.30 ms  overruns 0
+        """
+        runs = [
+            [
+                run.name,
+                run.state.name.lower(),
+                str(run.priority),
+                ", ".join(run.requires),
+                f"{run.time_in_state:.2f} s",
+                f"behind {run.blocked_by}" if run.blocked_by is not None else _inside(run.children),
+            ]
+            for run in self.runs
+        ] or [["(nothing running)", "", "", "", "", ""]]
+        reqs = [
+            [
+                req.label,
+                req.holder or (f"({req.draining} finishing)" if req.draining else "free"),
+                ", ".join(req.waiters),
+            ]
+            for req in self.requirements
+        ]
+        t = self.ticks
+        columns = ["command", "state", "prio", "requires", "for", "inside / waiting for"]
+        return "\n\n".join(
+            [
+                f"ivy_async at {self.time:.2f} s\n" + _table(columns, runs),
+                _table(["requirement", "holder", "waiting"], reqs),
+                f"ticks {t.count}  last {t.last * 1e3:.2f} ms  mean {t.mean * 1e3:.2f} ms  "
+                f"max {t.max * 1e3:.2f} ms  overruns {t.overruns}",
+            ]
+        )
+
+
+def _inside(frames: tuple[FrameSnapshot, ...]) -> str:
+    """Inline children as ``"parallel > intake, shooter"``."""
+    parts = []
+    for frame in frames:
+        inner = _inside(frame.children)
+        parts.append(f"{frame.name} > {inner}" if inner else frame.name)
+    return ", ".join(parts)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    """Left-aligned columns two spaces apart, no trailing blanks."""
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    return "\n".join(
+        "  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip()
+        for row in [header, *rows]
+    )
+
 
 def take_snapshot(
     now: float, live: Iterable[Run], arbiter: Arbiter, ticks: TickStatistics

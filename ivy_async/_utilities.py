@@ -25,6 +25,7 @@ from ._validate import (
     check_priority,
     check_requirements,
     check_seconds,
+    requirement_names,
 )
 
 if TYPE_CHECKING:
@@ -281,7 +282,7 @@ def lazy(
         built = check_command(factory(), f"{name}: the factory's result")
         missing = built.requires - declared
         if missing:
-            labels = ", ".join(sorted(repr(r) for r in missing))
+            labels = requirement_names(missing)
             raise RequirementError(
                 f"{name}: the command it built, {built.name!r}, requires {labels}, which was not "
                 "declared; pass it in lazy(..., requires=...)"

@@ -55,6 +55,19 @@ def requirement_label(requirement: Hashable) -> str:
     return _numbered_label(requirement)
 
 
+def requirement_names(requirements: Iterable[Hashable]) -> str:
+    """Requirements as error messages name them, sorted: a string quoted, anything else by its
+    [label](#requirement_label), as compositions' errors name them.
+
+    >>> class Arm:
+    ...     name = "arm"
+    >>> requirement_names([Arm(), "claw"])
+    "'claw', arm"
+    """
+    quoted = (repr(r) if isinstance(r, str) else requirement_label(r) for r in requirements)
+    return ", ".join(sorted(quoted))
+
+
 class _Numbering:
     """The class-name labels given so far: per object, and how many per class."""
 
@@ -149,9 +162,7 @@ def check_async_body(value: object, where: str) -> Callable[..., Any]:
     fn = check_callable(value, where, "body")
     target = getattr(fn, "__func__", fn)
     if not (inspect.iscoroutinefunction(target) or inspect.iscoroutinefunction(fn)):
-        raise IvyTypeError(
-            f"{where}: body {fn!r} is not an async function; write `async def body(ctx): ...`"
-        )
+        raise IvyTypeError(_not_async(fn, where))
     try:
         signature = inspect.signature(fn)
     except (TypeError, ValueError):  # pragma: no cover - a callable without a signature
@@ -166,6 +177,36 @@ def check_async_body(value: object, where: str) -> Callable[..., Any]:
             f"write `async def {name}(ctx: Context)` and use `await ctx.tick()` in it"
         ) from None
     return fn
+
+
+def _not_async(fn: Callable[..., Any], where: str) -> str:
+    """The message for a plain function given as a body: make it a body, or, for an action that
+    takes nothing, run it once as a command with ``instant``."""
+    try:
+        inspect.signature(fn).bind()
+        bare = True
+    except (TypeError, ValueError):
+        bare = False
+    run_once = "(commands2's `runOnce`)"
+    name = callable_name(fn, "")
+    if not name:  # a lambda, which cannot be async
+        if bare:
+            return (
+                f"{where}: a lambda cannot be a command body (a body is an `async def` that takes "
+                f"the context); to run a lambda once as a command, use `instant(lambda: ...)` "
+                f"{run_once}"
+            )
+        return (
+            f"{where}: a lambda cannot be a command body, as it cannot be async; write `async "
+            f"def body(ctx: Context)` and use `await ctx.tick()` in it"
+        )
+    make_it_a_body = f"`async def {name}(ctx: Context)` and use `await ctx.tick()` in it"
+    if bare:
+        return (
+            f"{where}: body {name}() is not an async function; to run it once as a command, use "
+            f"`instant({name})` {run_once}, or make it a body: {make_it_a_body}"
+        )
+    return f"{where}: body {name}() is not an async function; write {make_it_a_body}"
 
 
 def check_seconds(value: object, where: str, what: str = "seconds") -> float:

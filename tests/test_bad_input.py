@@ -311,3 +311,84 @@ async def test_entering_a_scheduler_twice() -> None:
     with pytest.raises(SchedulerNotRunningError, match="entered only once"):
         async with sched:
             pass
+
+
+# -- hints for the usual mistakes: what to write instead ------------------------------------------
+
+
+def arm_stop() -> None:
+    """An action, not a command (annotated to return nothing)."""
+
+
+def arm_hold():  # type: ignore[no-untyped-def]  # unannotated: an action or a factory
+    return None
+
+
+HINTS: list[Any] = [
+    pytest.param(
+        lambda: sequential(ARM, arm_stop),
+        r"^sequential\(\): argument 2: expected a Command, got <function arm_stop at 0x\w+> "
+        r"\(function\); to run a plain function as a command, wrap it: `instant\(arm_stop\)` "
+        r"\(commands2's `runOnce`\)$",
+        id="action-function",
+    ),
+    pytest.param(
+        lambda: sequential(ARM, arm_hold),
+        r"; if `arm_hold` makes a command, call it: `arm_hold\(\)`; if it is an action, wrap it: "
+        r"`instant\(arm_hold\)` \(commands2's `runOnce`\)$",
+        id="unannotated-function",
+    ),
+    pytest.param(
+        lambda: sequential(ARM, lambda: arm_stop()),
+        r"\(function\); to run a lambda as a command, wrap it: `instant\(lambda: \.\.\.\)` "
+        r"\(commands2's `runOnce`\)$",
+        id="lambda",
+    ),
+    pytest.param(
+        lambda: race(ARM, 2.0),
+        r"^race\(\): argument 2: expected a Command, got 2\.0 \(float\); a number is not a "
+        r"command: to wait 2\.0 s, use `wait\(2\.0\)`; to end a command after 2\.0 s, "
+        r"`cmd\.with_timeout\(2\.0\)`$",
+        id="race-with-a-number",
+    ),
+    pytest.param(
+        lambda: Command(lambda ctx: None),  # type: ignore[return-value]
+        r"^Command\(\): a lambda cannot be a command body, as it cannot be async; write `async "
+        r"def body\(ctx: Context\)` and use `await ctx\.tick\(\)` in it$",
+        id="sync-lambda-body",
+    ),
+    pytest.param(
+        lambda: Command(lambda: None),  # type: ignore[misc]
+        r"^Command\(\): a lambda cannot be a command body \(a body is an `async def` that takes "
+        r"the context\); to run a lambda once as a command, use `instant\(lambda: \.\.\.\)` ",
+        id="bare-lambda-body",
+    ),
+    pytest.param(
+        lambda: Command(arm_stop),
+        r"^Command\(arm_stop\): body arm_stop\(\) is not an async function; to run it once as a "
+        r"command, use `instant\(arm_stop\)` \(commands2's `runOnce`\), or make it a body: "
+        r"`async def arm_stop\(ctx: Context\)` and use `await ctx\.tick\(\)` in it$",
+        id="action-as-body",
+    ),
+    pytest.param(
+        lambda: Command(plain_body, name="drive"),
+        r"^Command\(drive\): body plain_body\(\) is not an async function; write `async def "
+        r"plain_body\(ctx: Context\)` and use `await ctx\.tick\(\)` in it$",
+        id="sync-body-with-ctx",
+    ),
+]
+
+
+@pytest.mark.parametrize(("call", "pattern"), HINTS)
+def test_a_mistake_is_told_what_to_write_instead(call: Callable[[], object], pattern: str) -> None:
+    with pytest.raises(IvyTypeError, match=pattern):
+        call()
+
+
+async def test_a_plain_function_given_to_the_scheduler_or_a_binding_points_at_instant(
+    sched: Scheduler,
+) -> None:
+    with pytest.raises(CommandTypeError, match=r"wrap it: `instant\(arm_stop\)`"):
+        sched.schedule(arm_stop)
+    with pytest.raises(CommandTypeError, match=r"^Binding\.rise: .*`instant\(lambda: \.\.\.\)`"):
+        sched.bind(lambda: True).rise(lambda: arm_stop())

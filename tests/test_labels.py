@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from ivy_async import Command, Context, Scheduler, wait
+from ivy_async import Command, Context, RequirementError, RunState, Scheduler, lazy, wait
 from ivy_async.events import requirement_label
 
 pytestmark = pytest.mark.anyio
@@ -103,3 +103,43 @@ def test_labels_are_the_same_in_every_run_of_a_program() -> None:
         for _ in range(2)
     }
     assert runs == {"Elevator Elevator#2\n"}
+
+
+async def test_a_child_requiring_what_its_parent_lacks_is_named_by_its_label(
+    sched: Scheduler,
+) -> None:
+    class Arm:
+        name = "arm"
+
+    class Claw:  # no name: labelled by its class
+        pass
+
+    arm, claw = Arm(), Claw()
+    label = requirement_label(claw)
+    errors: list[Exception] = []
+
+    async def clumsy(ctx: Context) -> None:
+        try:
+            await ctx.run(wait(1).requiring(arm, claw, "wrist").named("grab"))
+        except RequirementError as exc:
+            errors.append(exc)
+
+    sched.schedule(Command(clumsy, name="clumsy"))
+    await sched.settle()
+    (error,) = errors
+    assert str(error) == (
+        f"ctx.run('grab') in 'clumsy': the child requires 'wrist', {label}, arm, which 'clumsy' "
+        "does not hold; add it with .requiring(...)"
+    )
+    assert "object at 0x" not in str(error)
+
+
+async def test_lazy_names_an_undeclared_requirement_by_its_label(sched: Scheduler) -> None:
+    class Arm:
+        name = "arm"
+
+    arm = Arm()
+    run = sched.schedule(lazy(lambda: wait(1).requiring(arm)).named("later"))
+    assert await run.wait() is RunState.FAILED
+    assert isinstance(run.exception, RequirementError)
+    assert "requires arm, which was not declared" in str(run.exception)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 
@@ -108,6 +109,7 @@ async def test_inline_children_appear_under_their_run(sched: Scheduler) -> None:
     await sched.settle()
     (run,) = sched.snapshot().running
     assert run.children == (FrameSnapshot("inner"),)
+    assert "\nouter    running  0     arm       0.00 s  inner\n" in str(sched.snapshot())
 
 
 async def test_children_of_a_step_program_are_read_from_children() -> None:
@@ -196,3 +198,44 @@ def test_the_composition_programs_have_the_children_protocol() -> None:
 
     programs: tuple[type[HasChildren], ...] = (SequenceProgram, GroupProgram)  # checked by mypy
     assert all(issubclass(program, HasChildren) for program in programs)
+
+
+async def test_a_snapshot_prints_as_plain_text_tables(
+    sched: Scheduler, clock: VirtualClock
+) -> None:
+    log = Log()
+    sched.schedule(ticking(log, "hold arm", requires=("arm",), interrupted=SUSPEND))
+    await sched.settle()
+    clock.advance(1.0)
+    sched.schedule(ticking(log, "score", requires=("arm", "claw"), priority=1))
+    sched.schedule(ticking(log, "stow", requires=("claw",), blocked=BlockedBehavior.QUEUE))
+    await sched.settle()
+    clock.advance(0.4)
+    await sched.tick()
+
+    text = str(sched.snapshot())
+    tables, ticks = text.rsplit("\n\n", 1)
+    assert tables == (
+        "ivy_async at 1.40 s\n"
+        "command   state      prio  requires   for     inside / waiting for\n"
+        "score     running    1     arm, claw  0.40 s\n"
+        "hold arm  suspended  0     arm        0.40 s\n"
+        "stow      queued     0     claw       0.40 s  behind score\n"
+        "\n"
+        "requirement  holder  waiting\n"
+        "arm          score   hold arm\n"
+        "claw         score   stow"
+    )
+    assert re.fullmatch(
+        r"ticks 1  last \d+\.\d\d ms  mean \d+\.\d\d ms  max \d+\.\d\d ms  overruns 0", ticks
+    )
+    assert repr(sched.snapshot()).startswith("Snapshot(time=1.4, running=(RunSnapshot(")
+
+
+async def test_an_empty_snapshot_says_so(sched: Scheduler) -> None:
+    assert str(sched.snapshot()).split("\n\n")[:2] == [
+        "ivy_async at 0.00 s\n"
+        "command            state  prio  requires  for  inside / waiting for\n"
+        "(nothing running)",
+        "requirement  holder  waiting",
+    ]

@@ -3,7 +3,12 @@
 It reads an exported trace only: one row per requirement track, holders as coloured bars (a
 composition's children as labelled sub-bars inside its bar, a lane per level of nesting),
 suspended and queued claims as hatched and dotted bars under them, markers for interruptions,
-suspensions, rejections and failures, and a dashed line at every overrun.
+suspensions, rejections (named: which command was refused) and failures, and a dashed line at
+every overrun.
+
+Every bar is named: inside it when its name fits, else beside it (right, then left) when the gap
+to its neighbour on that line fits the name, else by a number just above it that the legend
+spells out ("1  stow (queued) at 2.30 s").
 """
 
 from __future__ import annotations
@@ -51,6 +56,13 @@ def draw(
     data: Mapping[str, Any], path: Path, title: str | None
 ) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Draw ``data``'s requirement tracks to ``path``; returns its rows and its commands."""
+    fig, picture = figure(data, title)
+    fig.savefig(path, dpi=110)
+    return picture.rows, picture.commands
+
+
+def figure(data: Mapping[str, Any], title: str | None) -> tuple[Figure, _Picture]:
+    """The timeline of ``data`` as a matplotlib figure, and the picture that drew it."""
     events: list[TraceEventView] = list(data.get("traceEvents", ()))
     tids, rows = _rows(events)
     commands = tuple(
@@ -65,7 +77,7 @@ def draw(
     for e in events:
         picture.draw(e)
     picture.frame(title)
-    handles = _legend(picture.colour)
+    handles = _legend(picture.colour) + picture.tag_handles()
     fig.legend(
         handles=handles,
         loc="outside lower center",
@@ -73,8 +85,7 @@ def draw(
         fontsize=8,
         frameon=False,
     )
-    fig.savefig(path, dpi=110)
-    return rows, commands
+    return fig, picture
 
 
 def _rows(events: list[TraceEventView]) -> tuple[list[int], tuple[str, ...]]:
@@ -136,6 +147,30 @@ class _Picture:
         for e in self.children:
             tid, depth = int(e["tid"]), int(e.get("args", {}).get("depth", 1))
             self.lanes[tid] = max(self.lanes.get(tid, 0), depth)
+        self.commands = commands
+        # What shares a line with a bar, for naming it beside: (start, stop) of the bars on it.
+        self.lines: dict[tuple[Any, ...], list[tuple[float, float]]] = {}
+        for e in events:
+            if e.get("ph") != "X":
+                continue
+            start, dur = _seconds(e)
+            args = e.get("args", {})
+            if e.get("pid") == REQUIREMENTS_PID and e.get("cat") == "child":
+                key: tuple[Any, ...] = ("child", e.get("tid"), int(args.get("depth", 1)))
+            elif e.get("pid") == REQUIREMENTS_PID:
+                key = ("holder", e.get("tid"))
+            elif e.get("pid") == COMMANDS_PID and e.get("cat") in ("suspended", "queued"):
+                for label in args.get("requires", ()):
+                    self.lines.setdefault(("waiting", label), []).append((start, start + dur))
+                continue
+            else:
+                continue
+            self.lines.setdefault(key, []).append((start, start + dur))
+        self.tags: list[str] = []
+        """What the numbered bars are, in number order (for the legend)."""
+        self.named: list[tuple[str, str]] = []
+        """Every name put on the picture and how: ("inside" | "beside" | "tag" | "marker")."""
+        self._marked: dict[tuple[int, str], float] = {}
 
     def y_of(self, row: int) -> float:
         return float(len(self.rows) - 1 - row)  # first row at the top
@@ -143,6 +178,74 @@ class _Picture:
     def fits(self, text: str, dur: float, scale: float = 1.0) -> bool:
         """Whether ``text`` (at font size 8, or ``scale`` times it) fits in a bar ``dur`` long."""
         return dur / self.end * _PLOT_WIDTH_PX > (len(text) * 5.2 * scale + 6)
+
+    def name_bar(
+        self,
+        text: str,
+        span: tuple[float, float],
+        y: float,
+        fontsize: float,
+        line: tuple[Any, ...],
+        within: tuple[float, float] | None = None,
+        **style: Any,
+    ) -> None:
+        """Name the bar ``span`` (start, stop) on ``line`` at height ``y``: inside, beside, or by a
+        number the legend spells out; ``within`` bounds the room beside it (a child's parent)."""
+        start, stop = span
+        scale = fontsize / 8
+        if self.fits(text, stop - start, scale):
+            self.label((start + stop) / 2, y, text, fontsize, **style)
+            self.named.append((text, "inside"))
+            return
+        low, high = within if within is not None else (0.0, self.end * 1.01)
+        others = [s for s in self.lines.get(line, ()) if s != span]
+        right = min([high, *(a for a, _ in others if a >= stop)]) - stop
+        left = start - max([low, *(b for _, b in others if b <= start)])
+        pad = self.end / 400
+        for room, x, ha in ((right, stop + pad, "left"), (left, start - pad, "right")):
+            if self.fits(text, room - 2 * pad, scale):
+                self.ax.text(x, y, text, ha=ha, va="center", fontsize=fontsize, clip_on=True)
+                self.named.append((text, "beside"))
+                return
+        self.tags.append(f"{text} at {start:.2f} s")
+        number = str(len(self.tags))
+        self.ax.text(
+            (start + stop) / 2, y, number, ha="center", va="center", fontsize=6,
+            fontweight="bold", clip_on=True,
+            bbox={"facecolor": "white", "edgecolor": "black", "linewidth": 0.4, "pad": 0.6},
+        )  # fmt: skip
+        self.named.append((text, "tag"))
+
+    def tag_handles(self) -> list[Any]:
+        """Legend entries for the numbered bars: ``1  stow (queued) at 2.30 s``."""
+        return [
+            Line2D(
+                [], [], marker=f"${n}$", color="black", linestyle="none", markersize=7, label=tag
+            )
+            for n, tag in enumerate(self.tags, 1)
+        ]
+
+    def rejected(self, e: TraceEventView, row: int) -> None:
+        """A rejection's marker, with the refused command's name to its left: once per stretch of
+        refusals of that command (a button held down is refused at every tick), so the name
+        stands before the markers instead of under them."""
+        x, y = float(e["ts"]) / 1e6, self.y_of(row) + 0.5
+        self.ax.plot([x], [y], zorder=5, **_MARKERS["rejection"])
+        name = str(e.get("args", {}).get("command", ""))
+        if not name:
+            return
+        last = self._marked.get((row, name))
+        self._marked[(row, name)] = x
+        if (
+            last is not None
+            and x - last <= (len(name) * 5.2 * 0.8 + 12) / _PLOT_WIDTH_PX * self.end
+        ):
+            return
+        self.ax.annotate(
+            name, (x, y), xytext=(-6, 0), textcoords="offset points", ha="right", va="center",
+            fontsize=6.5, color="dimgrey", style="italic", annotation_clip=True,
+        )  # fmt: skip
+        self.named.append((name, "marker"))
 
     def bar(self, start: float, dur: float, bottom: float, height: float, **style: Any) -> None:
         """A bar at least a sliver wide, so an instant's holder still shows."""
@@ -163,7 +266,9 @@ class _Picture:
             self.waiting_bars(e)
         elif ph == "i" and pid == REQUIREMENTS_PID and on_a_row:
             style = _MARKERS.get(str(e.get("cat")))
-            if style is not None:
+            if e.get("cat") == "rejection":
+                self.rejected(e, self.row_of_tid[int(e["tid"])])
+            elif style is not None:
                 y = self.y_of(self.row_of_tid[int(e["tid"])])
                 self.ax.plot([float(e["ts"]) / 1e6], [y + 0.5], zorder=5, **style)
         elif ph == "i" and e.get("cat") == "overrun":
@@ -186,8 +291,14 @@ class _Picture:
             edgecolor="black",
             linewidth=0.3,
         )
-        if self.fits(name, dur, 0.8) and lane >= 0.09:
-            self.label(start + dur / 2, bottom + lane / 2, name, 6.5)
+        if lane >= 0.09:
+            tid = int(e["tid"])
+            parent = next(
+                (s for s in self.lines.get(("holder", tid), ()) if s[0] <= start < s[1]), None
+            )
+            self.name_bar(
+                name, (start, start + dur), bottom + lane / 2, 6.5, ("child", tid, depth), parent
+            )
 
     def holder_bar(self, e: TraceEventView) -> None:
         """A holder's bar, named in its middle (or in a strip above its children)."""
@@ -204,8 +315,10 @@ class _Picture:
             linewidth=0.4,
         )
         nested = self.has_children(e)
-        if self.fits(name, dur, 0.85 if nested else 1.0):
-            self.label(start + dur / 2, y + (0.34 if nested else 0.175), name, 7 if nested else 8)
+        line = ("holder", e.get("tid"))
+        self.name_bar(
+            name, (start, start + dur), y + (0.34 if nested else 0.175), 7 if nested else 8, line
+        )
 
     def has_children(self, e: TraceEventView) -> bool:
         start, stop = float(e["ts"]), float(e["ts"]) + float(e.get("dur", 0))
@@ -237,9 +350,8 @@ class _Picture:
                 hatch="////" if suspended else "...",
                 linewidth=0.8,
             )
-            if self.fits(text, dur, 0.85):
-                white = {"facecolor": "white", "edgecolor": "none", "pad": 0.5}
-                self.label(start + dur / 2, y - 0.26, text, 7, bbox=white)
+            white = {"facecolor": "white", "edgecolor": "none", "pad": 0.5}
+            self.name_bar(text, (start, start + dur), y - 0.26, 7, ("waiting", label), bbox=white)
 
     def frame(self, title: str | None) -> None:
         """The axes around the bars: a tick per row, the time axis, the title."""

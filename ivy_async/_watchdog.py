@@ -471,8 +471,10 @@ class Watchdog:
                     continue  # the frame may be a later slice's: look again next time
                 if report is None or not known:
                     report = _Report(who, what, since, site, now - since)
-                    self._log(report)
+                    # Pending first, then logged: code that waits for the log line and then
+                    # ends its slice must find the report there for the Stalled event.
                     self._pending.append(report)
+                    self._log(report)
                 if self.fail and site.raisable and self._raise(report, now - since):
                     report.failed = True
                     retry_at = perf_counter() + self.threshold

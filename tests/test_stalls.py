@@ -651,14 +651,49 @@ async def test_two_stalls_are_two_reports(stalls: StallLog) -> None:
     assert len(stalls.records) == 2
 
 
-async def test_stalled_event_reaches_a_stream_once_the_loop_runs_again(stalls: StallLog) -> None:
-    async def crawl(ctx: Context) -> None:
-        hold_until_reported(stalls)
+class HeldStallLog(StallLog):
+    """A StallLog that keeps the watchdog's thread inside its first report until released.
 
-    async with manual() as sched, sched.events.stream(Stalled) as stream:
-        run = sched.schedule(Command(crawl, name="crawl"))
-        await sched.settle()
-        event = stream.receive_nowait()
+    The body below ends its slice as soon as it sees the report; holding the watchdog's thread
+    in the middle of reporting makes the one ordering that matters happen every time: the
+    slice ends while the report is still being logged.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.go_on = threading.Event()
+
+    def handle(self, record: logging.LogRecord) -> bool:
+        handled = super().handle(record)  # records it, under the handler's lock
+        # Held outside that lock, and only in the watchdog's thread, so that the loop thread
+        # can still log.
+        if self.records and threading.current_thread() is not threading.main_thread():
+            self.go_on.wait(timeout=5.0)
+        return bool(handled)
+
+
+async def test_stalled_event_reaches_a_stream_once_the_loop_runs_again() -> None:
+    # The report is pending before it is logged: a slice that ends once the log line is out
+    # finds it and emits the Stalled event then (it used to miss it while the watchdog's
+    # thread was between the two, and the stream was empty after settle(): anyio.WouldBlock).
+    held = HeldStallLog()
+    logger = logging.getLogger("ivy_async")
+    logger.addHandler(held)
+
+    async def crawl(ctx: Context) -> None:
+        hold_until_reported(held)
+
+    try:
+        with anyio.fail_after(10):
+            async with manual() as sched, sched.events.stream(Stalled) as stream:
+                run = sched.schedule(Command(crawl, name="crawl"))
+                try:
+                    await sched.settle()
+                    event = stream.receive_nowait()
+                finally:
+                    held.go_on.set()  # before the scheduler stops its watchdog
+    finally:
+        logger.removeHandler(held)
     assert isinstance(event, Stalled)
     assert event.run is run
 

@@ -192,13 +192,13 @@ def _not_async(fn: Callable[..., Any], where: str) -> str:
     if not name:  # a lambda, which cannot be async
         if bare:
             return (
-                f"{where}: a lambda cannot be a command body (a body is an `async def` that takes "
-                f"the context); to run a lambda once as a command, use `instant(lambda: ...)` "
-                f"{run_once}"
+                f"{where}: the body is a lambda, which is not an async function (a body is an "
+                f"`async def` that takes the context); to run a lambda once as a command, use "
+                f"`instant(lambda: ...)` {run_once}"
             )
         return (
-            f"{where}: a lambda cannot be a command body, as it cannot be async; write `async "
-            f"def body(ctx: Context)` and use `await ctx.tick()` in it"
+            f"{where}: the body is a lambda, which is not an async function (a lambda cannot be "
+            f"one); write `async def body(ctx: Context)` and use `await ctx.tick()` in it"
         )
     make_it_a_body = f"`async def {name}(ctx: Context)` and use `await ctx.tick()` in it"
     if bare:

@@ -199,7 +199,7 @@ def _describe(coro: types.CoroutineType[Any, Any, Any], frame: types.FrameType |
     where, fix = "?", f"await {call}"
     if frame is not None:
         filename = frame.f_code.co_filename
-        line = linecache.getline(filename, frame.f_lineno).strip()
+        line = linecache.getline(filename, frame.f_lineno).split(" #", 1)[0].strip()
         if line.startswith(call[: -len("()")] + "("):  # the call alone: the fix is to await it
             fix = f"await {line}"
         with contextlib.suppress(ValueError):  # another drive on Windows

@@ -353,14 +353,15 @@ HINTS: list[Any] = [
     ),
     pytest.param(
         lambda: Command(lambda ctx: None),  # type: ignore[return-value]
-        r"^Command\(\): a lambda cannot be a command body, as it cannot be async; write `async "
-        r"def body\(ctx: Context\)` and use `await ctx\.tick\(\)` in it$",
+        r"^Command\(\): the body is a lambda, which is not an async function \(a lambda cannot "
+        r"be one\); write `async def body\(ctx: Context\)` and use `await ctx\.tick\(\)` in it$",
         id="sync-lambda-body",
     ),
     pytest.param(
         lambda: Command(lambda: None),  # type: ignore[misc]
-        r"^Command\(\): a lambda cannot be a command body \(a body is an `async def` that takes "
-        r"the context\); to run a lambda once as a command, use `instant\(lambda: \.\.\.\)` ",
+        r"^Command\(\): the body is a lambda, which is not an async function \(a body is an "
+        r"`async def` that takes the context\); to run a lambda once as a command, use "
+        r"`instant\(lambda: \.\.\.\)` ",
         id="bare-lambda-body",
     ),
     pytest.param(

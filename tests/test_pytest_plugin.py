@@ -4,9 +4,12 @@ anyio's plugin on both backends."""
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 
-from ivy_async.pytest_plugin import _scheduler_options, _spurious_rewrite_warning
+from ivy_async import Command, Context, Scheduler
+from ivy_async.pytest_plugin import _scheduler_options, _spurious_rewrite_warning, _Unawaited
 
 ROBOT = """
 from ivy_async import Command, Context, EndCondition, InterruptedBehavior, RunState
@@ -351,3 +354,32 @@ def test_a_child_run_leaves_pytest_asyncios_deprecation_to_its_parent(
     assert result.ret == 0, result.stdout.str() + result.stderr.str()
     printed = "asyncio_default_fixture_loop_scope" in result.stdout.str() + result.stderr.str()
     assert printed is (plugin is None)
+
+
+@pytest.mark.anyio
+async def test_unawaited_notes_ivy_async_coroutines_and_warns_as_python_does(
+    sched: Scheduler,
+) -> None:
+    async def helper() -> None:
+        pass
+
+    async def arm_up(ctx: Context) -> None:
+        ctx.sleep(1.0)  # type: ignore[unused-coroutine]
+        helper()  # type: ignore[unused-coroutine]
+
+    with _Unawaited() as unawaited, warnings.catch_warnings(record=True) as warned:
+        warnings.simplefilter("always")
+        sched.schedule(Command(arm_up, name="arm up"))
+        await sched.settle()
+    assert sorted(str(w.message) for w in warned) == [
+        "coroutine 'Context.sleep' was never awaited",
+        "coroutine 'test_unawaited_notes_ivy_async_coroutines_and_warns_as_python_does.<locals>."
+        "helper' was never awaited",
+    ]
+    assert {w.filename for w in warned} == {__file__}  # the line that forgot it, as Python says
+    (found,) = unawaited.new()
+    assert found.endswith(
+        ": ctx.sleep() in command 'arm up' was never awaited, so it did nothing (a coroutine runs "
+        "only when awaited): write `await ctx.sleep(1.0)`"
+    )
+    assert unawaited.new() == []

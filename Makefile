@@ -2,9 +2,15 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+# The pinned toolchain (linters, type checker, test, build and docs tools): every install below
+# uses it, and CI runs these targets, so both get the same releases. Each stamp is keyed on
+# pyproject.toml and the constraints together: changing either reinstalls.
+CONSTRAINTS := constraints.txt
+PIP_INSTALL := $(PY) -m pip install --quiet -c $(CONSTRAINTS)
+SETUP_KEY := $(shell cat pyproject.toml $(CONSTRAINTS) | cksum | cut -d' ' -f1)
+STAMP := $(VENV)/.installed-$(SETUP_KEY)
 
-.PHONY: demo test test-long lint bench soak docs clean
+.PHONY: demo test test-long test-wheel lint bench soak docs clean
 
 # The virtual environment, made fast: without pip's bundled copy (ensurepip installs and
 # byte-compiles pip and setuptools, about 10 s), then pip put in by the system's pip when it
@@ -16,10 +22,10 @@ define make_venv
 	  $(PY) -m ensurepip --upgrade --default-pip >/dev/null
 endef
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(make_venv)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PIP_INSTALL) --upgrade pip
+	$(PIP_INSTALL) -e '.[dev]'
 	@rm -f $(VENV)/.installed-*
 	@touch $(STAMP)
 
@@ -28,11 +34,11 @@ $(STAMP): pyproject.toml
 # needs matplotlib and none of the toolchain. PIP_NO_COMPILE: byte-compiling every file of numpy
 # and matplotlib at install time costs more than the demo; Python compiles what it imports.
 # The demo draws its timeline with matplotlib (the live view, `--live`, needs the live extra).
-DEMO_STAMP := $(VENV)/.demo-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+DEMO_STAMP := $(VENV)/.demo-$(SETUP_KEY)
 
-$(DEMO_STAMP): pyproject.toml
+$(DEMO_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(make_venv)
-	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PY) -m pip install --quiet -e '.[plot]'
+	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PIP_INSTALL) -e '.[plot]'
 	@rm -f $(VENV)/.demo-*
 	@touch $(DEMO_STAMP)
 
@@ -41,11 +47,11 @@ demo: $(DEMO_STAMP)
 
 # The functional suite needs the test tools and the extras its tests use (plot, live, nt,
 # robotpy), not the linters.
-TEST_STAMP := $(VENV)/.test-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+TEST_STAMP := $(VENV)/.test-$(SETUP_KEY)
 
-$(TEST_STAMP): pyproject.toml
+$(TEST_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(make_venv)
-	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PY) -m pip install --quiet -e '.[test,plot,live,nt,robotpy]'
+	@test -f $(STAMP) || PIP_NO_COMPILE=1 $(PIP_INSTALL) -e '.[test,plot,live,nt,robotpy]'
 	@rm -f $(VENV)/.test-*
 	@touch $(TEST_STAMP)
 
@@ -66,6 +72,30 @@ test-long: $(TEST_STAMP)
 	IVY_STATEFUL_EXAMPLES=$(LONG_STATEFUL_EXAMPLES) $(PY) -m pytest -n 2 -p no:cacheprovider \
 	  tests/test_soak.py tests/test_stateful.py
 
+# The package as a user gets it. A copy of the checkout's files (as a fresh clone has them: no
+# build leftovers) is built with `python -m build`: the sdist, and from the sdist the wheel
+# (pinned setuptools, no download). The wheel goes into a fresh venv with the extras the suite
+# uses; then the copy's ivy_async/ is deleted and the functional suite runs from the copy against
+# the installed package, so a module or a data file missing from the wheel fails here. No
+# coverage gate (`make test` has it).
+WHEEL_DIR := build/wheel
+WHEEL_PY := $(WHEEL_DIR)/venv/bin/python
+
+test-wheel:
+	$(make_venv)
+	$(PIP_INSTALL) build setuptools
+	rm -rf $(WHEEL_DIR) && mkdir -p $(WHEEL_DIR)/clone
+	git ls-files -z --cached --others --exclude-standard | xargs -0 cp --parents -t $(WHEEL_DIR)/clone
+	$(PY) -m build --no-isolation --outdir $(WHEEL_DIR)/dist $(WHEEL_DIR)/clone \
+	  >$(WHEEL_DIR)/build.log 2>&1 || { cat $(WHEEL_DIR)/build.log; exit 1; }
+	@ls $(WHEEL_DIR)/dist
+	$(PYTHON) -m venv --without-pip $(WHEEL_DIR)/venv
+	PIP_NO_COMPILE=1 $(PY) -m pip --python $(WHEEL_PY) install --quiet -c $(CONSTRAINTS) \
+	  "$$(ls $(WHEEL_DIR)/dist/*.whl)[test,plot,live,nt,robotpy]"
+	rm -rf $(WHEEL_DIR)/clone/ivy_async $(WHEEL_DIR)/clone/*.egg-info
+	cd $(WHEEL_DIR)/clone && IVY_TEST_INSTALLED=1 IVY_STATEFUL_EXAMPLES=$(STATEFUL_EXAMPLES) \
+	  $(CURDIR)/$(WHEEL_PY) -m pytest -n 2 -m "not long" -p no:cacheprovider
+
 lint: $(STAMP)
 	$(PY) -m ruff check ivy_async tests benchmarks
 	$(PY) -m ruff format --check ivy_async tests benchmarks
@@ -81,13 +111,13 @@ soak: $(STAMP)
 	IVY_STATEFUL_EXAMPLES=10000 IVY_STATEFUL_TIMEOUT=3000 $(PY) -m pytest -q -p no:cacheprovider tests/test_stateful.py
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	$(PIP_INSTALL) -e '.[dev,bench]'
 	$(PY) -m benchmarks
 
-DOCS_STAMP := $(VENV)/.docs-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+DOCS_STAMP := $(VENV)/.docs-$(SETUP_KEY)
 
 $(DOCS_STAMP): $(STAMP)
-	$(PY) -m pip install --quiet -e '.[dev,docs]'
+	$(PIP_INSTALL) -e '.[dev,docs]'
 	@rm -f $(VENV)/.docs-*
 	@touch $(DOCS_STAMP)
 

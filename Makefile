@@ -64,13 +64,15 @@ test: $(TEST_STAMP)
 	IVY_STATEFUL_EXAMPLES=$(STATEFUL_EXAMPLES) $(PY) -m pytest -n 2 -m "not long" \
 	  --cov=ivy_async --cov-report=term-missing --cov-fail-under=95 -p no:cacheprovider
 
-# The long runs: the soak (25,000 ticks of churn per backend) and the stateful suite at the size
-# CI has always run it (2,000 general and 1,000 suspension scenarios per backend).
+# The long runs: the soak (25,000 ticks of churn per backend), the stateful suite at the size
+# CI has always run it (2,000 general and 1,000 suspension scenarios per backend), and the real
+# Ctrl+C runs at ten tries each (busy and forgotten-await bodies, asyncio, trio, the sync bridge).
 LONG_STATEFUL_EXAMPLES ?= 2000
 
 test-long: $(TEST_STAMP)
 	IVY_STATEFUL_EXAMPLES=$(LONG_STATEFUL_EXAMPLES) $(PY) -m pytest -n 2 -p no:cacheprovider \
 	  tests/test_soak.py tests/test_stateful.py
+	$(PY) -m pytest -n 2 -p no:cacheprovider -m long tests/test_sigint.py
 
 # The package as a user gets it. A copy of the checkout's files (as a fresh clone has them: no
 # build leftovers) is built with `python -m build`: the sdist, and from the sdist the wheel

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 
@@ -572,14 +573,23 @@ async def test_a_foreign_sleep_that_ends_during_a_suspension_continues_at_the_ti
     # the cancellation at once and the body went on during the resuming call's settle(), before
     # any tick: about one run in three on trio, depending on which task trio ran first. On
     # asyncio a deadline of the body's own (below) did the same every time.
+    # The sleep is written out as anyio.sleep is built (a scope with a deadline around an await
+    # that never ends), with its deadline passed by the test while the run is suspended: a real
+    # 10 ms sleep could end before the suspension landed on a loaded machine.
     log: list[str] = []
+    sleeps: list[anyio.CancelScope] = []
 
     async def worker(ctx: Context) -> None:
         await ctx.tick()
-        await anyio.sleep(0.01)  # the foreign await of the scenario: it ends in real time
+        with anyio.CancelScope(deadline=math.inf) as sleep:  # the foreign await of the scenario
+            sleeps.append(sleep)
+            await anyio.sleep_forever()
         log.append("after the sleep")
         while True:
             await ctx.tick()
+
+    def the_sleep_ends() -> None:
+        sleeps[-1].deadline = anyio.current_time()
 
     for attempt in range(50):
         log.clear()
@@ -587,7 +597,7 @@ async def test_a_foreign_sleep_that_ends_during_a_suspension_continues_at_the_ti
         run = sched.schedule(_suspendable(worker))
         await sched.settle()
         await sched.tick()
-        await _suspend_hold_and_resume(sched, run, lambda: None)
+        await _suspend_hold_and_resume(sched, run, the_sleep_ends)
         assert log == [], f"attempt {attempt}: continued before the tick"
         await sched.tick()
         assert log == ["after the sleep"], f"attempt {attempt}"

@@ -329,8 +329,8 @@ async def parked_us(working: int, parked: int, ticks: int) -> float:
                 sched.schedule(cmd)
             await sched.settle()
             await sched.tick()  # the suspended ones, parked at the gate, move to their hold
-            states = [run.state for run in sched._live.values()]
-            waiting = sum(s in (RunState.SUSPENDED, RunState.QUEUED) for s in states)
+            stats = sched.statistics()
+            waiting = stats.suspended + stats.queued
             if waiting != 2 * third:
                 raise RuntimeError(f"parked: {waiting} runs are waiting, expected {2 * third}")
         for i in range(working):
@@ -370,7 +370,8 @@ async def schedule_cost_us(live: int, samples: int) -> float:
             await sched.settle()
             run.cancel()
             await sched.settle()
-        if len(sched._live) != live:
+        stats = sched.statistics()
+        if stats.running + stats.suspended + stats.queued != live:
             raise RuntimeError("schedule cost: live runs leaked")
         sched.cancel_all()
     return statistics.median(times)

@@ -58,6 +58,7 @@ from ivy_async import (
     sequential,
     wait,
 )
+from ivy_async._kernel import kernel_of
 from ivy_async.testing import VirtualClock
 
 __all__ = ["SoakReport", "check", "counted_reports", "soak"]
@@ -136,19 +137,20 @@ class SoakReport:
 
 def tables(sched: Scheduler) -> dict[str, int]:
     """Every internal table that could grow, by name."""
-    arbiter = sched._arbiter
-    timers = sched._core.timers.table_sizes()
+    kernel = kernel_of(sched)
+    arbiter = kernel.arbiter
+    timers = kernel.timers.table_sizes()
     return {
-        "live": len(sched._live),
-        "step_active": len(sched._core.step_active),
-        "jobs": len(sched._core.lifecycle.jobs),
-        "quiet_events": sched._ledger.statistics().waiters,
+        "live": len(kernel.live),
+        "step_active": len(kernel.step_active),
+        "jobs": len(kernel.lifecycle.jobs),
+        "quiet_events": kernel.ledger.statistics().waiters,
         **arbiter.table_sizes(),
         # The heap keeps cancelled entries until it compacts (bounded); count both.
         "timer_heap": timers["timers"],
-        "timers": sum(1 for entry in sched._core.timers._heap if entry.live),
-        "predicates": sum(1 for entry in sched._core.timers._until if entry.live),
-        "gate": len(sched._core.gate),
+        "timers": kernel.timers.live_sleepers(),
+        "predicates": kernel.timers.live_predicates(),
+        "gate": len(kernel.gate),
         "tasks": len(anyio.get_running_tasks()),
     }
 

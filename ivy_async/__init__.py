@@ -33,7 +33,7 @@ from ._errors import IvyValueError as IvyValueError
 from ._errors import RequirementError as RequirementError
 from ._errors import SchedulerNotRunningError as SchedulerNotRunningError
 from ._errors import StallError as StallError
-from ._run import Run as Run
+from ._kernel import Run as Run
 from ._scheduler import Scheduler as Scheduler
 from ._scheduler import current_scheduler as current_scheduler
 from ._subsystem import Subsystem as Subsystem

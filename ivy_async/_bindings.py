@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Literal
 from ._command import check_command
 from ._enums import Edge, RunState
 from ._errors import IvyError, IvyTypeError, IvyValueError, RequirementError
+from ._kernel import kernel_of, scheduler_of
 from ._protocols import Named
 from ._validate import callable_name, check_callable, check_seconds, user_location
 
@@ -504,7 +505,7 @@ class Wiring:
                     binding._poll()
         if self._defaults and not self.defaults_paused():
             sched = self._sched
-            arbiter = sched._arbiter
+            arbiter = kernel_of(sched).arbiter
             owner = arbiter.owner
             for requirement, cmd in list(self._defaults.items()):
                 if requirement not in owner and not arbiter.is_wanted(requirement):
@@ -514,7 +515,7 @@ class Wiring:
 
     def _stop(self, exc: BaseException) -> None:
         """A predicate raised ``exc`` (Ctrl+C, say): the scheduler stops the program."""
-        self._sched._abort(exc)
+        kernel_of(self._sched).abort(exc)
 
     def _report(self, name: str, where: str, exc: BaseException) -> None:
         """The predicate of binding ``name`` (bound at ``where``) raised ``exc``: log it once."""
@@ -526,8 +527,7 @@ class Wiring:
             exc,
             exc_info=exc,
         )
-        if self._sched._propagate:
-            self._sched._failures.append(exc)
+        kernel_of(self._sched).keep_failure(exc)
 
 
 def _never() -> bool:
@@ -542,10 +542,10 @@ def wiring(sched: Scheduler) -> Wiring:
     found = _WIRINGS.get(sched)
     if found is None:
         found = _WIRINGS[sched] = Wiring(sched)
-        sched._pre_tick.append(found.pre_tick)
+        kernel_of(sched).add_pre_tick(found.pre_tick)
     return found
 
 
 def scoped_bind(run: Run, pred: Callable[[], object]) -> Binding:
     """A binding that lives as long as ``run`` (what ``ctx.bind`` makes)."""
-    return wiring(run._sched).bind(pred, owner=run)
+    return wiring(scheduler_of(run)).bind(pred, owner=run)

@@ -37,6 +37,7 @@ from ._context import run_inline
 from ._enums import GroupKind
 from ._errors import CompositionError, IvyTypeError, IvyValueError
 from ._events import requirement_label
+from ._kernel import kernel_of_run
 from ._steps import Choose, GroupProgram, SequenceProgram, is_step
 from ._validate import callable_name
 
@@ -107,9 +108,10 @@ def sequence_of(
         return SequenceProgram(run, choose, loop)
 
     async def body(ctx: Context) -> None:
-        run = ctx._run
+        run = ctx.run_handle
+        kernel = kernel_of_run(run)
         for child in choose():
-            if run._rec.paused:
+            if kernel.is_paused(run):
                 await ctx.tick()  # no child starts while suspended: the first tick after
             await run_inline(ctx, child)
             if loop:

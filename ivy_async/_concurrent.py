@@ -26,9 +26,10 @@ Invariants
   root's signal, interrupted by a decision) until the driver sees that slice end, so ``settle()``
   and the tick wait for a start chain, a decision and the losers' unwinding. A count is taken only
   for a wake-up that is already on its way, so a suspension can never leave one owed forever.
-- Child tasks live in the scheduler's task group, not in one opened by the root: the root waits
-  on a single event set by the last child, so its wake-up is one counted slice, with no nursery
-  exit in between for the tick to lose track of.
+- Child tasks are started by the scheduler's backend, as a body's task is (`Kernel.spawn`), not
+  in a task group opened by the root: the root waits on a single event set by the last child,
+  so its wake-up is one counted slice, with no nursery exit in between for the tick to lose
+  track of.
 """
 
 from __future__ import annotations
@@ -40,14 +41,14 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ._context import Context, drive_program, end_frame
-from ._driver import Strand, drive
+from ._context import Context, context_parts, drive_program, end_frame
 from ._enums import EndCondition, GroupKind
+from ._kernel import Strand, drive, kernel_of_run
 from ._outcome import won, won_early
 
 if TYPE_CHECKING:
     from ._command import Command
-    from ._run import Run
+    from ._kernel import Run
 
 __all__ = ["Group", "run_group"]
 
@@ -124,12 +125,12 @@ class Group:
         "frame",
         "holding",
         "is_dirty",
+        "kernel",
         "kind",
         "live",
         "next",
         "root",
         "run_",
-        "sched",
         "scopes",
         "signalled",
         "status",
@@ -139,12 +140,12 @@ class Group:
     )
 
     def __init__(self, ctx: Context, kind: GroupKind, children: tuple[Command, ...]) -> None:
-        run = ctx._run
+        run, root, frame = context_parts(ctx)
         count = len(children)
         self.run_ = run
-        self.sched = run._sched
-        self.root = ctx._strand
-        self.frame = ctx._frame  # the group's own frame: its children's parent
+        self.kernel = kernel_of_run(run)
+        self.root = root
+        self.frame = frame  # the group's own frame: its children's parent
         self.kind = kind
         self.children = children
         self.status = [_Status.PENDING] * count
@@ -179,7 +180,7 @@ class Group:
                     await self._wait_signal()
                     self._evaluate()
                     self.top._process(root)
-            except anyio.get_cancelled_exc_class():
+            except self.kernel.cancelled_exc:
                 self._abort()
                 with anyio.CancelScope(shield=True):
                     while self.live:
@@ -189,7 +190,7 @@ class Group:
                 for i, error in enumerate(self.errors):
                     if error is not None:
                         name = self.children[i].name
-                        self.sched._report(self.run_, f"child {name!r} raised while ending", error)
+                        self.kernel.report(self.run_, f"child {name!r} raised while ending", error)
                 raise
         finally:
             self._release_hold()
@@ -200,7 +201,7 @@ class Group:
             for i, error in enumerate(self.errors):  # others that failed in the same tick
                 if error is not None and error is not self.failure:
                     name = self.children[i].name
-                    self.sched._report(self.run_, f"child {name!r} raised too", error)
+                    self.kernel.report(self.run_, f"child {name!r} raised too", error)
             raise self.failure
 
     async def _wait_signal(self) -> None:
@@ -216,16 +217,17 @@ class Group:
         self.signalled = True
         root = self.root
         if root.resume_event is None:
-            self.sched._ledger.owe_slice(root)
+            self.kernel.ledger.owe_slice(root)
         self.wake.set()
 
     def _quiet(self) -> bool:
         """No other strand of the run owes a slice now (or none can run: the run is suspended)."""
         run = self.run_
-        if run._rec.paused:
+        kernel = self.kernel
+        if kernel.is_paused(run):
             return True
         root = self.root
-        return not any(s.counted and s is not root for s in run._rec.strands)
+        return not any(s.counted and s is not root for s in kernel.strands(run))
 
     def _evaluate(self) -> None:
         if self.decided:
@@ -270,7 +272,7 @@ class Group:
         assert strand is not None
         assert scope is not None
         if strand.resume_event is None:
-            self.sched._ledger.owe_slice(strand)  # its unwinding slice is owed in this tick
+            self.kernel.ledger.owe_slice(strand)  # its unwinding slice is owed in this tick
         scope.cancel()
 
     # -- the tree of groups in one run -----------------------------------------------------------
@@ -288,7 +290,10 @@ class Group:
         if not dirty:
             return
         run = self.run_
-        if not run._rec.paused and any(s.counted and s is not current for s in run._rec.strands):
+        kernel = self.kernel
+        if not kernel.is_paused(run) and any(
+            s.counted and s is not current for s in kernel.strands(run)
+        ):
             return
         group = max(dirty, key=lambda g: g.depth)
         dirty.remove(group)
@@ -316,13 +321,12 @@ class Group:
             self.next += 1
             run = self.run_
             strand = _ChildStrand(run, self, i)
-            self.sched._ledger.owe_slice(strand)  # its start segment, like a root's
-            run._rec.strands.append(strand)
+            self.kernel.add_strand(run, strand)  # owes its start segment, like a root's
             self.strands[i] = strand
             scope = self.scopes[i] = anyio.CancelScope()
             self.live += 1
             name = f"ivy_async: {run.command.name}"
-            self.sched._spawn(self._child_task, strand, scope, name=name)
+            self.kernel.spawn(self._child_task, strand, scope, name=name)
             return
         self._release_hold()  # the chain is complete
 
@@ -360,21 +364,19 @@ class Group:
             with scope:
                 await drive(strand, self._child(strand))
         finally:
-            self.sched._ledger.pay_slice(strand)  # (the driver has paid it on every exit)
-            if strand in run._rec.strands:
-                run._rec.strands.remove(strand)
+            self.kernel.drop_strand(run, strand)  # (the driver has paid its slice on every exit)
             self.live -= 1
             if self.live == 0:
                 self._signal()
 
     async def _child(self, strand: _ChildStrand) -> None:
         run = self.run_
-        sched = self.sched
+        kernel = self.kernel
         i = strand.index
-        if run._rec.paused and not self.decided:
+        if kernel.is_paused(run) and not self.decided:
             try:  # start at the first tick after the resumption (the driver holds it till then)
-                await sched._core.gate.park(strand)
-            except anyio.get_cancelled_exc_class():
+                await kernel.gate.park(strand)
+            except kernel.cancelled_exc:
                 self.status[i] = _Status.SKIPPED
                 self._over(strand)
                 raise
@@ -385,10 +387,10 @@ class Group:
         try:
             activation = self.children[i]._activate(run)
         except BaseException as exc:
-            if isinstance(exc, anyio.get_cancelled_exc_class()):
+            if isinstance(exc, kernel.cancelled_exc):
                 raise
             if not isinstance(exc, Exception):
-                sched._abort(exc)
+                kernel.abort(exc)
             self.status[i], self.errors[i] = _Status.FAILED, exc
             self._over(strand)
             return
@@ -396,28 +398,27 @@ class Group:
         ctx = Context(run, strand, activation)
         body = activation.body
         coro = body(ctx) if body is not None else drive_program(ctx, activation)
-        run._rec.frames.append(activation)
+        kernel.push_frame(run, activation)
         self.status[i] = _Status.RUNNING
         condition = EndCondition.INTERRUPTED
         error: BaseException | None = None
         try:
             try:
                 await _watch(coro, strand)
-            except anyio.get_cancelled_exc_class():
+            except kernel.cancelled_exc:
                 raise
             except BaseException as exc:  # KeyboardInterrupt too: the group fails with it
                 condition, error = EndCondition.ERROR, exc
                 if not isinstance(exc, Exception):
-                    sched._abort(exc, run)  # the group fails with it, then everything stops
+                    kernel.abort(exc, run)  # the group fails with it, then everything stops
             else:
                 condition = EndCondition.NATURALLY
         finally:
-            if activation in run._rec.frames:
-                run._rec.frames.remove(activation)
+            kernel.pop_frame(run, activation)
             with anyio.CancelScope(shield=True):
-                await end_frame(sched, run, activation, condition, strand)
+                await end_frame(kernel, run, activation, condition, strand)
             if error is not None and self.decided:
-                sched._report(run, f"child {self.children[i].name!r} raised while ending", error)
+                kernel.report(run, f"child {self.children[i].name!r} raised while ending", error)
                 error = None  # reported: the cancellation branch of run() must not repeat it
             self.status[i] = _STATUS_OF[condition]
             self.errors[i] = error

@@ -26,18 +26,16 @@ from ._bindings import scoped_bind
 from ._command import check_command
 from ._enums import EndCondition, RunState
 from ._errors import CompositionError, IvyError, RequirementError
-from ._hooks import end_calls
-from ._park import TICK
+from ._kernel import TICK, end_calls, kernel_of_run
 from ._validate import check_callable, check_seconds
 
 if TYPE_CHECKING:
     from ._bindings import Binding
     from ._command import Activation, Command
-    from ._driver import Strand
-    from ._run import Run
+    from ._kernel import Kernel, Run, Strand
     from ._scheduler import Scheduler
 
-__all__ = ["Context", "drive_program", "end_frame", "run_inline"]
+__all__ = ["Context", "context_parts", "drive_program", "end_frame", "run_inline"]
 
 
 def _one_yield_coroutine(
@@ -94,12 +92,12 @@ class Context:
     ...         await ctx.tick()
     """
 
-    __slots__ = ("_frame", "_run", "_sched", "_strand")
+    __slots__ = ("_frame", "_kernel", "_run", "_strand")
 
     def __init__(self, run: Run, strand: Strand, frame: Activation | None = None) -> None:
         self._run = run
         self._strand = strand
-        self._sched = run._sched
+        self._kernel: Kernel = kernel_of_run(run)
         self._frame = frame
         """The frame whose code this context runs (None for the run's own body): the parent of
         the frames started from it."""
@@ -107,7 +105,7 @@ class Context:
     @property
     def scheduler(self) -> Scheduler:
         """The scheduler this run belongs to."""
-        return self._sched
+        return self._kernel.sched
 
     @property
     def run_handle(self) -> Run:
@@ -117,7 +115,7 @@ class Context:
     @property
     def time(self) -> float:
         """The scheduler's clock, in seconds."""
-        return self._sched.time
+        return self._kernel.sched.time
 
     def _check(self, what: str) -> None:
         if not self._strand.executing:
@@ -149,7 +147,8 @@ class Context:
         """Wait until ``seconds`` of scheduler time have passed (completes at a tick)."""
         self._check("sleep")
         delay = check_seconds(seconds, f"ctx.sleep in {self._run.command.name!r}")
-        await self._sched._core.timers.sleep(self._strand, self._sched.time + delay)
+        kernel = self._kernel
+        await kernel.timers.sleep(self._strand, kernel.sched.time + delay)
 
     async def wait_until(self, pred: Callable[[], object]) -> None:
         """Return once ``pred()`` is true: at once if it is, else at the first tick it is."""
@@ -157,7 +156,7 @@ class Context:
         check_callable(pred, f"ctx.wait_until in {self._run.command.name!r}", "pred")
         if pred():
             return
-        await self._sched._core.timers.wait_until(self._strand, pred)
+        await self._kernel.timers.wait_until(self._strand, pred)
 
     async def run(self, cmd: Command) -> RunState:
         """Run ``cmd`` inline under this run's requirements and return its terminal state.
@@ -207,15 +206,15 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
             f"ctx.run({cmd.name!r}) in {run.command.name!r}: the child requires {names}, "
             f"which {run.command.name!r} does not hold; add it with .requiring(...)"
         )
-    sched = run._sched
-    if run._rec.paused or not run.state.live:
+    kernel = ctx._kernel
+    if kernel.is_paused(run) or not run.state.live:
         # Suspended or ended earlier in this slice (by a schedule or cancel it made): no child
         # starts now. Like any checkpoint, this one parks (the child starts at the first tick
         # after the resumption) or delivers the end.
         await ctx.tick()
     activation = cmd._activate(run)
     activation.parent, ctx._frame = ctx._frame, activation
-    run._rec.frames.append(activation)
+    kernel.push_frame(run, activation)
     condition = EndCondition.INTERRUPTED
     token = _nesting.set(depth + 1)
     try:
@@ -224,7 +223,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
                 await activation.body(ctx)
             else:
                 await drive_program(ctx, activation)
-        except anyio.get_cancelled_exc_class():
+        except kernel.cancelled_exc:
             raise
         except BaseException:  # KeyboardInterrupt too: the child raised it, so it ends ERROR
             condition = EndCondition.ERROR
@@ -234,9 +233,9 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
     finally:
         _nesting.reset(token)
         ctx._frame = activation.parent
-        run._rec.frames.remove(activation)
+        kernel.pop_frame(run, activation)
         with anyio.CancelScope(shield=True):
-            await end_frame(sched, run, activation, condition, ctx._strand)
+            await end_frame(kernel, run, activation, condition, ctx._strand)
     return RunState.FINISHED
 
 
@@ -253,10 +252,16 @@ async def drive_program(ctx: Context, activation: Activation) -> None:
         result = program.step()
 
 
+def context_parts(ctx: Context) -> tuple[Run, Strand, Activation | None]:
+    """What a composition running in ``ctx`` builds on: the run, the strand whose body holds
+    ``ctx``, and the frame whose code it runs (None for the run's own body)."""
+    return ctx._run, ctx._strand, ctx._frame
+
+
 async def end_frame(
-    sched: Scheduler, run: Run, activation: Activation, condition: EndCondition, strand: Strand
+    kernel: Kernel, run: Run, activation: Activation, condition: EndCondition, strand: Strand
 ) -> None:
     """End the frame ``activation`` of ``run``, awaited in ``strand``'s body."""
-    hooks = sched._hooks
+    hooks = kernel.hooks
     calls = end_calls(activation, condition, frame=True)
     await hooks.await_all(run, hooks.call(run, calls), strand)

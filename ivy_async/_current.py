@@ -24,7 +24,7 @@ from ._errors import SchedulerNotRunningError
 
 if TYPE_CHECKING:
     from ._command import Command
-    from ._driver import Strand
+    from ._kernel import Strand
     from ._run import Run
     from ._scheduler import Scheduler
 

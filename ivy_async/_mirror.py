@@ -33,6 +33,7 @@ import anyio
 from ._current import in_async_code
 from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
 from ._events import EVENT_KINDS, ClockStep, Event, Tick, requirement_label
+from ._kernel import kernel_of
 from ._protocols import ClosedOnExit
 from ._scheduler import Scheduler
 from .sync import SyncScheduler
@@ -100,7 +101,7 @@ class Mirror(ClosedOnExit):
         self._watch_scope: anyio.CancelScope | None = None
         start_watch = self._watch_starter(sched, where)  # raises before anything is hooked
         self._unsubscribe = self._sched.events.subscribe(self._on_event, *_EVENT_KINDS)
-        self._unhook = self._sched._add_pre_tick(self._pre_tick)
+        self._unhook = kernel_of(self._sched).add_pre_tick(self._pre_tick)
         start_watch()
 
     # -- lifetime ----------------------------------------------------------------------------
@@ -111,7 +112,7 @@ class Mirror(ClosedOnExit):
         From async code (a body, or beside the scheduler) the task starts at once; a
         ``SyncScheduler`` called from plain code runs its loop just long enough to start it.
         """
-        spawn = self._sched._spawn  # the scheduler is open (checked by scheduler_of)
+        spawn = kernel_of(self._sched).start_service  # the scheduler is open (scheduler_of)
         name = f"{where} (closes it with the scheduler)"
 
         def start() -> None:

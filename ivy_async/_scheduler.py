@@ -2,12 +2,11 @@
 
 How the pieces fit
 ------------------
-`Scheduler` holds the public operations and the lifecycle of its ``async with`` block; the work
-is done in rooms below it, sharing one `Core`: `Lifecycle` (decisions, the job reactor and the
-life of a run, in ``_reactor``), `Hooks` (hook sequencing), `Ticker` (the tick, the periodic loop
-and step programs, in ``_ticking``) and `Fatal` (a base exception raised in user code). The
-`Ledger` counts the work owed before the scheduler is quiet, which ``settle()`` and the tick wait
-for.
+`Scheduler` holds the public operations, the checks of their arguments and the lifecycle of its
+``async with`` block; the work is done by its kernel (`ivy_async._kernel`), which owns a run's
+whole life: decisions, the job reactor, hooks, the tick, the ledger of owed work that
+``settle()`` and the tick wait for, and base exceptions raised in user code. The scheduler
+keeps no aliases of the kernel's parts; what other modules need of it is the kernel's door.
 
 Coroutine bodies run in tasks of their own, driven by `drive`. Step programs (built commands,
 the synchronous utilities) have no task: the tick calls them inline.
@@ -18,28 +17,22 @@ from __future__ import annotations
 import contextvars
 import math
 import threading
-from collections.abc import Callable, Coroutine, Hashable
+from collections.abc import Callable, Hashable
 from types import TracebackType
-from typing import Any, Literal
+from typing import Literal
 
 import anyio
 import anyio.lowlevel
 
-from ._backends import current_backend
 from ._bindings import Binding, wiring
 from ._clock import Clock, MonotonicClock
 from ._command import Command, check_command
-from ._core import Core
+from ._context import Context
 from ._current import closed, current_scheduler, inside, opened, scheduler_var
 from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
 from ._events import EventBus, Scheduled, reentry_error
-from ._fatal import Fatal
-from ._hooks import Hooks
-from ._reactor import Lifecycle
-from ._run import Run
+from ._kernel import Kernel, Run, current_backend, kernel_of_run
 from ._snapshot import SchedulerStatistics, Snapshot, take_snapshot
-from ._starting import Starter
-from ._ticking import Ticker
 from ._validate import check_seconds, user_location
 from ._watchdog import UNWATCHED, Watchdog, check_stall_options
 
@@ -132,28 +125,18 @@ class Scheduler:
         slow = (period / 10) if period is not None else 0.002
         if stall is not None:
             slow = min(slow, stall)  # a stall is a slow slice
-        self._slow_threshold = slow
-        core = self._core = Core(self, timeout, watch, UNWATCHED if watch is None else watch)
-        lifecycle = core.lifecycle = Lifecycle(core, bool(propagate_failures))
-        core.starter = Starter(core)
-        core.hooks = Hooks(core)
-        ticker = core.ticker = Ticker(core, period, slow)
-        fatal = core.fatal = Fatal(core)
-        self.events = core.events = EventBus(on_fatal=fatal.abort)
+        kernel = self._kernel = Kernel.build(
+            self,
+            propagate=bool(propagate_failures),
+            period=period,
+            hook_timeout=timeout,
+            slow_threshold=slow,
+            watch=watch,
+            record=UNWATCHED if watch is None else watch,
+            make_context=Context,
+        )
+        self.events = kernel.events = EventBus(on_fatal=kernel.fatal.abort)
         """Subscribe to typed events: ``sched.events.subscribe(print)``."""
-        # What other modules of the package use: the same objects as the rooms'.
-        self._ledger = core.ledger
-        self._arbiter = core.arbiter
-        self._live = core.live
-        self._hooks = core.hooks
-        self._pre_tick = ticker.pre_tick
-        self._add_pre_tick = ticker.add_pre_tick
-        self._failures = lifecycle.failures
-        self._propagate = lifecycle.propagate
-        self._abort = fatal.abort
-        self._report = lifecycle.report
-        self._note_slow_slice = ticker.note_slow_slice
-        self._run_quiet = lifecycle.run_quiet
         self._open = False
         self._used = False
         self._token: contextvars.Token[Scheduler | None] | None = None
@@ -167,23 +150,23 @@ class Scheduler:
         if self._used:
             raise SchedulerNotRunningError("a Scheduler can be entered only once; make a new one")
         self._used = True
-        core = self._core
+        kernel = self._kernel
         self._thread = threading.get_ident()
-        core.cancelled_exc = anyio.get_cancelled_exc_class()
-        core.tg = tg = anyio.create_task_group()
+        tg = anyio.create_task_group()
         await tg.__aenter__()
-        # The backend is chosen once, here: the gate, the timers and the spawns are its own.
-        backend = core.take_backend(current_backend())
+        # The backend is chosen once, here: the gate, the timers, the spawns and the
+        # cancellation are its own.
+        backend = kernel.take_backend(current_backend(), tg)
         self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)
         self._token = scheduler_var.set(self)
-        tg.start_soon(core.lifecycle.reactor, name="ivy_async reactor")
+        tg.start_soon(kernel.lifecycle.reactor, name="ivy_async reactor")
         if self._watch is not None:
             self._watch.start()
         if self._period is not None:
-            core.loop_scope = anyio.CancelScope()
-            tg.start_soon(core.ticker.periodic, self._clock, name="ivy_async periodic loop")
+            kernel.loop_scope = anyio.CancelScope()
+            tg.start_soon(kernel.ticker.periodic, self._clock, name="ivy_async periodic loop")
         return self
 
     async def __aexit__(
@@ -192,9 +175,9 @@ class Scheduler:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> bool:
-        core = self._core
-        assert core.tg is not None
-        fatal = core.fatal
+        kernel = self._kernel
+        assert kernel.tg is not None
+        fatal = kernel.fatal
         fatal.host_calls += 1
         try:
             with anyio.CancelScope(shield=True):
@@ -206,10 +189,10 @@ class Scheduler:
                 self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
-            await core.join_tasks()  # body tasks outside the task group
-            core.tg.cancel_scope.cancel()
+            await kernel.join_tasks()  # body tasks outside the task group
+            kernel.tg.cancel_scope.cancel()
             try:
-                await core.tg.__aexit__(None, None, None)
+                await kernel.tg.__aexit__(None, None, None)
             finally:
                 if self._unguard_sigint is not None:
                     self._unguard_sigint()  # trio's own handler again
@@ -222,19 +205,19 @@ class Scheduler:
             if exc is not fatal.exc:
                 raise fatal.exc
         if exc is None:
-            core.lifecycle.raise_failure()
+            kernel.lifecycle.raise_failure()
         return False
 
     async def _shutdown(self) -> None:
         """End every started run (hooks included), withdraw the queued, start nothing."""
-        core = self._core
-        core.closing = True
-        if core.loop_scope is not None:
-            core.loop_scope.cancel()
-        core.lifecycle.cancel_everything()
-        ledger = core.ledger
+        kernel = self._kernel
+        kernel.closing = True
+        if kernel.loop_scope is not None:
+            kernel.loop_scope.cancel()
+        kernel.lifecycle.cancel_everything()
+        ledger = kernel.ledger
         while True:
-            core.lifecycle.drain_jobs()
+            kernel.lifecycle.drain_jobs()
             if ledger.owed == 0:
                 break
             await ledger.next_quiet()
@@ -256,12 +239,12 @@ class Scheduler:
 
     def _accepting(self) -> bool:
         """Open and not shutting down: a handle may attach itself (see ``_mirror``)."""
-        return self._open and not self._core.closing
+        return self._open and not self._kernel.closing
 
-    def _spawn(self, fn: Callable[..., Coroutine[Any, Any, Any]], *args: Any, name: str) -> None:
-        """Start ``fn(*args)`` in the scheduler's task group (cancelled at the shutdown)."""
-        assert self._core.tg is not None
-        self._core.tg.start_soon(fn, *args, name=name)
+    def _abort(self, exc: BaseException) -> None:
+        """A base exception raised in user code that a host call met (the sync bridge): stop
+        everything (`ivy_async._kernel.Kernel.abort`)."""
+        self._kernel.abort(exc)
 
     # -- public operations -----------------------------------------------------------------------
 
@@ -271,7 +254,7 @@ class Scheduler:
         try:
             now = self._clock.now()
         except BaseException as exc:
-            fatal = self._core.fatal
+            fatal = self._kernel.fatal
             if not fatal.stops_program(exc):
                 raise
             fatal.abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
@@ -301,51 +284,51 @@ class Scheduler:
         """
         self._check_open("schedule")
         check_command(cmd, "Scheduler.schedule")
-        existing = self._live.get(cmd)
+        existing = self._kernel.live.get(cmd)
         if existing is not None:
             return existing
-        run = Run(cmd, self, user_location())
+        run = Run(cmd, self._kernel, user_location())
         if self.events:
             self.events.emit(Scheduled(self.time, run))
-        self._core.lifecycle.admit(run)
+        self._kernel.lifecycle.admit(run)
         return run
 
     def cancel(self, target: Command | Run) -> None:
         """End a command's live run (or the given run): INTERRUPTED, or CANCELLED if queued."""
         self._check_open("cancel")
         if isinstance(target, Run):
-            if target._sched is not self:
+            if kernel_of_run(target) is not self._kernel:
                 raise IvyValueError(f"Scheduler.cancel: {target!r} belongs to another scheduler")
             run: Run | None = target
         elif isinstance(target, Command):
-            run = self._live.get(target)
+            run = self._kernel.live.get(target)
         else:
             raise IvyTypeError(
                 f"Scheduler.cancel: expected a Command or a Run, got {target!r} "
                 f"({type(target).__name__})"
             )
         if run is not None:
-            lifecycle = self._core.lifecycle
+            lifecycle = self._kernel.lifecycle
             lifecycle.cancel_run(run)
             lifecycle.serve_freed()
 
     def cancel_all(self) -> None:
         """End every live run at once; no waiter starts or resumes because of it."""
         self._check_open("cancel_all")
-        self._core.lifecycle.cancel_everything()
+        self._kernel.lifecycle.cancel_everything()
 
     def is_scheduled(self, cmd: Command) -> bool:
         """True while ``cmd`` has a live (queued, running or suspended) run."""
         check_command(cmd, "Scheduler.is_scheduled")
-        return cmd in self._live
+        return cmd in self._kernel.live
 
     def run_of(self, cmd: Command) -> Run | None:
         """The live run of ``cmd``, if any."""
-        return self._live.get(cmd)
+        return self._kernel.live.get(cmd)
 
     def holder(self, requirement: Hashable) -> Run | None:
         """The running run that holds ``requirement`` now, if any."""
-        return self._arbiter.owner.get(requirement)
+        return self._kernel.arbiter.owner.get(requirement)
 
     def bind(self, pred: Callable[[], object]) -> Binding:
         """Poll ``pred`` at the start of every tick and act on its edges (see
@@ -367,8 +350,10 @@ class Scheduler:
 
     def snapshot(self) -> Snapshot:
         """A frozen picture of now: who runs, waits and holds what, and the tick statistics."""
-        ticks = self._core.ticker.statistics()
-        return take_snapshot(self.time, list(self._live.values()), self._arbiter, ticks)
+        ticks = self._kernel.ticker.statistics()
+        return take_snapshot(
+            self.time, list(self._kernel.live.values()), self._kernel.arbiter, ticks
+        )
 
     def statistics(self) -> SchedulerStatistics:
         """Counts of now, for dashboards and tests: ticks, runs, tables and owed work.
@@ -377,7 +362,7 @@ class Scheduler:
         >>> sched.statistics().owed
         0
         """
-        return self._core.statistics()
+        return self._kernel.statistics()
 
     async def settle(self) -> None:
         """Return once every effect of the calls made so far has taken effect.
@@ -386,27 +371,27 @@ class Scheduler:
         up to their next await. Foreign awaits (a socket read) are not waited for.
         """
         self._check_open("settle")
-        core = self._core
-        fatal = core.fatal
+        kernel = self._kernel
+        fatal = kernel.fatal
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         caller = inside.get()
         if caller is not None and caller.strand is not None:
             # From a body: every effect but this very slice (see Ledger.settle_inside).
-            if await core.ledger.settle_inside(caller.strand, core.lifecycle.serve_freed):
-                core.lifecycle.raise_failure()
+            if await kernel.ledger.settle_inside(caller.strand, kernel.lifecycle.serve_freed):
+                kernel.lifecycle.raise_failure()
             return
         fatal.host_calls += 1
         try:
-            core.lifecycle.serve_freed()
+            kernel.lifecycle.serve_freed()
             # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
-            if not await core.ledger.quiet(None if caller else core.lifecycle.drain_jobs):
+            if not await kernel.ledger.quiet(None if caller else kernel.lifecycle.drain_jobs):
                 await anyio.lowlevel.checkpoint()
         finally:
             fatal.host_calls -= 1
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
-        core.lifecycle.raise_failure()
+        kernel.lifecycle.raise_failure()
 
     async def tick(self) -> None:
         """One tick: bindings, defaults, release parked runs, wait for their slices."""
@@ -419,17 +404,17 @@ class Scheduler:
         caller = inside.get()
         if caller is not None:
             raise _tick_inside(caller.run)
-        core = self._core
-        if core.ticker.ticking:
+        kernel = self._kernel
+        if kernel.ticker.ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
-        fatal = core.fatal
+        fatal = kernel.fatal
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         fatal.host_calls += 1
         try:
-            await core.ticker.tick()
+            await kernel.ticker.tick()
         finally:
             fatal.host_calls -= 1
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
-        core.lifecycle.raise_failure()
+        kernel.lifecycle.raise_failure()

@@ -25,11 +25,11 @@ from typing import TYPE_CHECKING
 
 from ._command import Activation, Command, Step, _class_api_kind
 from ._enums import EndCondition, GroupKind, RunState
-from ._hooks import HookCall, end_calls
+from ._kernel import HookCall, end_calls, kernel_of_run, scheduler_of
 from ._outcome import won_early
 
 if TYPE_CHECKING:
-    from ._run import Run
+    from ._kernel import Run
 
 __all__ = ["Choose", "GroupProgram", "SequenceProgram", "is_step"]
 
@@ -75,15 +75,15 @@ def _is_async(fn: object) -> bool:
 def _begin(run: Run, child: Command, owner: object) -> Activation:
     """Activate ``child`` of the step program ``owner`` for this run and make it a frame."""
     activation = child._activate(run)
-    activation.parent = next((f for f in run._rec.frames if f.program is owner), None)
-    run._rec.frames.append(activation)
+    kernel = kernel_of_run(run)
+    activation.parent = next((f for f in kernel.frames(run) if f.program is owner), None)
+    kernel.push_frame(run, activation)
     return activation
 
 
 def _end_calls(run: Run, activation: Activation, condition: EndCondition) -> list[HookCall]:
     """Take ``activation`` off the frames; return the calls of its end hooks."""
-    if activation in run._rec.frames:
-        run._rec.frames.remove(activation)
+    kernel_of_run(run).pop_frame(run, activation)
     return end_calls(activation, condition, frame=True)
 
 
@@ -95,7 +95,7 @@ def _end_now(run: Run, activations: Iterable[Activation], condition: EndConditio
     for activation in activations:
         calls += _end_calls(run, activation, condition)
     if calls:
-        run._sched._hooks.then(run, calls, _nothing)
+        kernel_of_run(run).hooks.then(run, calls, _nothing)
 
 
 def _end_later(
@@ -106,7 +106,7 @@ def _end_later(
     calls: list[HookCall] = []
     for activation in activations:
         calls += _end_calls(run, activation, condition)
-    hooks = run._sched._hooks
+    hooks = kernel_of_run(run).hooks
     pending = hooks.call(run, calls)
     return hooks.await_all(run, pending) if pending else None
 
@@ -119,7 +119,7 @@ def _halted(run: Run) -> bool:
     """True once the run is suspended or ended, possibly by a child's end hook in this very
     step: from then on no child may start or be stepped (the scheduler ends or suspends those
     that are active)."""
-    return run._rec.paused or run.state is not RunState.RUNNING
+    return run.state is not RunState.RUNNING or kernel_of_run(run).is_paused(run)
 
 
 class SequenceProgram:
@@ -211,7 +211,7 @@ class GroupProgram:
 
     def step(self) -> Step:
         run = self._run
-        now = run._sched.time
+        now = scheduler_of(run).time
         for slot in self._slots:
             if _halted(run):
                 break  # the rest run at the first tick after the resumption

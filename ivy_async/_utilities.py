@@ -18,8 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 from ._command import Command, PlainProgram, Step, StepProgram, check_command
 from ._compose import race, sequence_of
+from ._context import context_parts
 from ._enums import EndCondition
 from ._errors import IvyTypeError, RequirementError
+from ._kernel import kernel_of_run, scheduler_of
 from ._validate import (
     callable_name,
     check_priority,
@@ -102,19 +104,19 @@ class _Infinite(_Calling):
 
 
 class _Wait(_Program):
-    __slots__ = ("_deadline", "_run", "_seconds")
+    __slots__ = ("_deadline", "_sched", "_seconds")
 
     def __init__(self, run: Run, seconds: float) -> None:
-        self._run = run
+        self._sched = scheduler_of(run)
         self._seconds = seconds
         self._deadline = math.inf
 
     def start(self) -> Step:
-        self._deadline = self._run._sched.time + self._seconds
+        self._deadline = self._sched.time + self._seconds
         return self._deadline
 
     def step(self) -> Step:
-        return True if self._run._sched.time >= self._deadline else self._deadline
+        return True if self._sched.time >= self._deadline else self._deadline
 
 
 class _WaitUntil(_Calling):
@@ -297,16 +299,17 @@ async def _wait_counted(ctx: Context, inner: Run) -> None:
     The run's end owes this body's slice before it wakes it, so the tick in which the inner run
     ends waits for the proxy to finish too.
     """
-    if inner._rec.finalized:
+    kernel = kernel_of_run(inner)
+    if kernel.is_finalized(inner):
         return
-    strand = ctx._strand
-    ledger = ctx._sched._ledger
+    strand = context_parts(ctx)[1]
+    ledger = kernel.ledger
 
     def count() -> None:
         if strand.resume_event is None:
             ledger.owe_slice(strand)
 
-    forget = inner._on_done(count)
+    forget = kernel.on_done(inner, count)
     try:
         await inner.wait()
     finally:

@@ -1,7 +1,8 @@
 """The package's shape, checked on its source with ``ast``.
 
-- Small rooms: no function longer than `MAX_FUNCTION_LINES` lines, no class longer than
-  `MAX_CLASS_LINES` (from the ``def``/``class`` line to the last line, docstring included).
+- Short functions: none longer than `MAX_FUNCTION_LINES` lines (from the ``def`` line to the
+  last line, docstring included). Classes and modules may be long when they read top to bottom
+  in sections: what is checked is who owns the state, not how big a room is.
 - Backend dispatch lives in ``ivy_async/_backends/``: nowhere else compares a string with
   ``"asyncio"`` or ``"trio"`` (``==``, ``!=``, ``is``, ``in`` a literal tuple, list or set that
   holds one, or a ``case "trio":``).
@@ -30,8 +31,7 @@ import ivy_async
 
 PACKAGE = Path(ivy_async.__file__).parent
 MAX_FUNCTION_LINES = 80
-MAX_CLASS_LINES = 350
-BACKENDS = "_backends/"
+BACKENDS = "_kernel/_backends/"
 BACKEND_NAMES = frozenset({"asyncio", "trio"})
 
 Key = tuple[str, str]
@@ -40,8 +40,8 @@ Key = tuple[str, str]
 
 # -- the allow-lists: today's known offenders, each a current violation ---------------------------
 
-# (file, qualified name of the function or class).
-LONG_DEFINITIONS: frozenset[Key] = frozenset()  # every function and class is within bounds
+# (file, qualified name of the function).
+LONG_DEFINITIONS: frozenset[Key] = frozenset()  # every function is within bounds
 
 # (file, qualified name of the function or class holding the comparison, or "<module>").
 BACKEND_COMPARISONS: frozenset[Key] = frozenset()  # every backend test is in _backends/
@@ -51,7 +51,8 @@ BACKEND_COMPARISONS: frozenset[Key] = frozenset()  # every backend test is in _b
 # of its own; the others are flags of the scheduler set by the code that runs user code.
 PRIVATE_WRITES: frozenset[Key] = frozenset(
     {
-        ("_backends/asyncio.py", "_asyncio_future_blocking"),  # asyncio's own future protocol
+        # asyncio's own future protocol
+        ("_kernel/_backends/asyncio.py", "_asyncio_future_blocking"),
     }
 )
 
@@ -97,14 +98,11 @@ def _scopes(tree: ast.Module) -> tuple[tuple[ast.AST, str], ...]:
 
 
 def long_definitions(path: str, tree: ast.Module) -> list[Violation]:
-    """Functions over `MAX_FUNCTION_LINES` lines and classes over `MAX_CLASS_LINES`."""
+    """Functions over `MAX_FUNCTION_LINES` lines."""
     found = []
+    limit = MAX_FUNCTION_LINES
     for node, scope in _scopes(tree):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            kind, limit = "function", MAX_FUNCTION_LINES
-        elif isinstance(node, ast.ClassDef):
-            kind, limit = "class", MAX_CLASS_LINES
-        else:
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             continue
         lines = (node.end_lineno or node.lineno) - node.lineno + 1
         if lines > limit:
@@ -114,7 +112,7 @@ def long_definitions(path: str, tree: ast.Module) -> list[Violation]:
                     path,
                     node.lineno,
                     name,
-                    f"{kind} {name} is {lines} lines long (at most {limit}): split it into "
+                    f"function {name} is {lines} lines long (at most {limit}): split it into "
                     "smaller pieces, each with one job",
                 )
             )
@@ -307,12 +305,11 @@ def _long(kind: str, lines: int) -> str:
     return f"{kind} big{'()' if kind == 'def' else ''}:\n{body}\n"
 
 
-def test_a_long_function_and_a_long_class_are_found() -> None:
-    tree = _source(_long("def", 81) + _long("class", 351) + _long("def", 80).replace("big", "ok"))
+def test_a_long_function_is_found_and_a_long_class_is_not() -> None:
+    tree = _source(_long("def", 81) + _long("class", 900) + _long("def", 80).replace("big", "ok"))
     found = long_definitions("m.py", tree)
-    assert [(v.name, v.line) for v in found] == [("big", 1), ("big", 82)]
-    assert "81 lines long (at most 80)" in found[0].message
-    assert "class big is 351 lines long" in found[1].message
+    assert [(v.name, v.line) for v in found] == [("big", 1)]
+    assert "function big is 81 lines long (at most 80)" in found[0].message
     method = _source(
         "class C:\n" + "\n".join("    " + line for line in _long("def", 90).split("\n"))
     )

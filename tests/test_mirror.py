@@ -18,6 +18,7 @@ from ivy_async import (
     Scheduler,
     SchedulerNotRunningError,
 )
+from ivy_async._kernel import kernel_of
 from ivy_async._mirror import Kind, Mirror, Sink, Value
 from ivy_async.sync import SyncScheduler
 from ivy_async.testing import VirtualClock
@@ -244,10 +245,10 @@ async def test_a_run_keeps_its_id_across_updates(sched: Scheduler) -> None:
 async def test_close_unhooks_it_and_update_then_refuses(sched: Scheduler) -> None:
     sink = RecordingSink()
     with mirror(sched, sink) as m:
-        assert m._pre_tick in sched._pre_tick
+        assert m._pre_tick in kernel_of(sched).pre_tick_hooks()
     assert m.closed
     assert sink.closed_at == sched.time
-    assert m._pre_tick not in sched._pre_tick
+    assert m._pre_tick not in kernel_of(sched).pre_tick_hooks()
     flushes = sink.flushes
     await sched.tick()
     assert sink.flushes == flushes
@@ -335,4 +336,4 @@ def test_a_scheduler_from_plain_code_is_refused() -> None:
     with SyncScheduler() as sync:
         with pytest.raises(IvyError, match=r"call it from the scheduler's async code"):
             Mirror(sync.scheduler, RecordingSink(), 10.0, "f")
-        assert sync.scheduler._pre_tick == []
+        assert kernel_of(sync.scheduler).pre_tick_hooks() == ()

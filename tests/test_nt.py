@@ -37,6 +37,7 @@ from ivy_async import (  # noqa: E402
     Scheduler,
     nt,
 )
+from ivy_async._kernel import kernel_of  # noqa: E402
 from ivy_async.sync import SyncScheduler  # noqa: E402
 from ivy_async.testing import VirtualClock  # noqa: E402
 
@@ -375,7 +376,7 @@ def test_a_refused_publish_or_log_leaves_nothing_open(tmp_path: Path) -> None:
                 nt.publish(sync.scheduler, instance=team)
             with pytest.raises(IvyError, match=r"call it from the scheduler's async code"):
                 nt.log_to_wpilog(sync.scheduler, tmp_path / "match.wpilog")
-            assert sync.scheduler._pre_tick == []
+            assert kernel_of(sync.scheduler).pre_tick_hooks() == ()
         assert team.getTopics() == []
         assert wpilog.DataLogReader(str(tmp_path / "match.wpilog")).isValid()  # closed, readable
     finally:

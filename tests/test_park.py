@@ -15,7 +15,7 @@ from typing import Any
 import anyio
 import pytest
 
-import ivy_async._backends as backends
+import ivy_async._kernel as backends
 from ivy_async import Command, Context, EndCondition, InterruptedBehavior, RunState, Scheduler
 from ivy_async.testing import VirtualClock
 
@@ -166,7 +166,7 @@ async def test_cancel_all_of_many_parked_runs_ends_each_once() -> None:
 async def test_cancelling_many_parked_runs_wakes_each_a_bounded_number_of_times(
     anyio_backend: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from ivy_async._backends.asyncio import AsyncioGate
+    from ivy_async._kernel._backends.asyncio import AsyncioGate
 
     calls = [0]
     collateral = AsyncioGate.collateral
@@ -208,10 +208,10 @@ async def test_the_portable_gate_releases_withdraws_and_counts(clock: VirtualClo
         runs = [sched.schedule(ticking(log, f"r{i}")) for i in range(3)]
         await sched.settle()
         assert backends.backend_of(sched) is backends.portable_backend()
-        assert len(sched._core.gate) == 3
+        assert len(backends.kernel_of(sched).gate) == 3
         runs[1].cancel()
         await sched.settle()
-        assert len(sched._core.gate) == 2
+        assert len(backends.kernel_of(sched).gate) == 2
         await sched.tick()
         assert log.of("r0") == log.of("r2") == ["start", "tick 1"]
         assert log.of("r1") == ["start", "end INTERRUPTED"]
@@ -242,7 +242,7 @@ async def test_portable_sleepers_wake_when_due_and_can_be_cancelled(clock: Virtu
 
 
 def test_the_tick_request_names_itself() -> None:
-    from ivy_async._park import TICK
+    from ivy_async._kernel import TICK
 
     assert repr(TICK) == "<ivy_async tick request>"
 

@@ -123,6 +123,7 @@ except KeyboardInterrupt:
 IN_BOOKKEEPING = """
 import anyio
 from ivy_async import Scheduler
+from ivy_async._kernel import kernel_of
 
 
 async def main():
@@ -130,7 +131,7 @@ async def main():
         sched.schedule(ARM)
         sched.schedule(DRIVE)
         await sched.settle()
-        gate = sched._core.gate
+        gate = kernel_of(sched).gate
         reschedule = gate._wake_one
 
         def interrupted(task):

@@ -817,7 +817,7 @@ async def test_the_watchdog_never_raises_into_ivy_asyncs_own_code() -> None:
         await sched.settle()
         sched.cancel_all()
         await sched.settle()
-    assert Path(callers[0]).parent == Path(ivy_async.__file__).parent  # ivy_async's own code
+    assert Path(ivy_async.__file__).parent in Path(callers[0]).parents  # ivy_async's own code
     [site] = sites
     assert not site.raisable
     assert site.where == "<no user code>"  # ivy_async's task ran the hook: no user code below

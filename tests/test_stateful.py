@@ -69,6 +69,7 @@ from ivy_async import (
     repeat,
     sequential,
 )
+from ivy_async._kernel import kernel_of, scheduler_of
 from ivy_async.events import Ended, Event, Queued, Resumed, Suspended
 from ivy_async.testing import VirtualClock
 
@@ -1170,7 +1171,9 @@ class World:
             # schedule() call whose newcomer the model has not recorded yet.
             blocked = any(
                 other is not resumed and other.requires & waiter.requires for other in running
-            ) or any(waiter._sched.holder(req) not in (None, resumed) for req in waiter.requires)
+            ) or any(
+                scheduler_of(waiter).holder(req) not in (None, resumed) for req in waiter.requires
+            )
             if not blocked:
                 self.fail(
                     f"{resumed!r} resumed while {waiter!r}, ahead of it in line, could have gone"
@@ -1221,7 +1224,7 @@ class World:
                 self.compare(before, where)
             return run
         rec = self.register(cmd, run)
-        if self.closing or sched._core.closing:
+        if self.closing or kernel_of(sched).closing:
             if run.state is not RunState.REJECTED:
                 self.fail(f"{where}: schedule({rec}) during shutdown was not rejected")
             return run
@@ -1409,7 +1412,7 @@ class World:
                 self.fail(f"{where}: {rec} still {rec.run.state.name} after shutdown")
             else:
                 self.check_rec_at_rest(rec, where)
-        arbiter = sched._arbiter
+        arbiter = kernel_of(sched).arbiter
         stats = sched.statistics()
         tables = {
             "live": stats.running + stats.suspended + stats.queued,

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from ivy_async import BlockedBehavior, Command, Context, InterruptedBehavior, RunState, Scheduler
 from ivy_async._arbiter import Arbiter
-from ivy_async._run import Run
+from ivy_async._kernel import Run, kernel_of
 from ivy_async.testing import VirtualClock
 
 from .helpers import Log, ticking
@@ -54,7 +54,7 @@ class Line:
     def run(self, requires: frozenset[str], priority: int) -> Run:
         self.made += 1
         cmd = Command(_idle, name=f"c{self.made}", requires=tuple(sorted(requires)))
-        return Run(cmd.set_priority(priority), _OWNER, "test")
+        return Run(cmd.set_priority(priority), kernel_of(_OWNER), "test")
 
     def claim(self, run: Run) -> None:
         self.arbiter.claim(run)
@@ -248,7 +248,7 @@ async def test_cancelled_waiters_at_the_front_are_skipped(sched: Scheduler) -> N
     await sched.settle()
     for run in waiters[:50]:
         run.cancel()
-    assert sched._arbiter.table_sizes()["line_entries"] <= 2 * 10 + 16
+    assert kernel_of(sched).arbiter.table_sizes()["line_entries"] <= 2 * 10 + 16
     holder.cancel()
     await sched.settle()
     # The highest priority left (2) first, then arrival: w50, w53, w56, w59 have priority 2.

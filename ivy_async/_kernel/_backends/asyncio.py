@@ -34,12 +34,13 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ivy_async._backends import Backend, Spawn
-from ivy_async._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
+from ivy_async._kernel._backends import Backend, Spawn
+from ivy_async._kernel._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
-    from ivy_async._core import Core
-    from ivy_async._driver import Strand
+    import anyio.abc
+
+    from ivy_async._kernel._driver import Strand
 
 __all__ = ["AsyncioBackend", "AsyncioGate", "AsyncioTimers", "FutureEvent", "backend"]
 
@@ -216,16 +217,19 @@ class AsyncioBackend(Backend):
 
     name = "asyncio"
 
-    def spawner(self, core: Core) -> Spawn:
-        """A body's task straight on the loop, without anyio's task handle (its own cancel
+    def spawner(
+        self,
+        task_group: anyio.abc.TaskGroup,
+        abort: Callable[[BaseException], None],
+        tasks: set[Any],
+    ) -> Spawn:
+        """A run's task straight on the loop, without anyio's task handle (its own cancel
         scope, event, wrapper coroutine and done callback: half a coroutine run's memory, a
-        sixth of a handover). The run's own cancel scope is what cancels it, as before: the
-        task group's scope never reached into a run's task but through it. The task is kept
-        in ``core.tasks`` until it is done; the shutdown ends every run, then `join` waits for
-        the tasks still ending, so none outlives the scheduler."""
+        sixth of a handover). The run's own cancel scope (a group child's own scope) is what
+        cancels it, as before: the task group's scope never reached into a run's task but
+        through it. The task is kept in ``tasks`` until it is done; the shutdown ends every
+        run, then `join` waits for the tasks still ending, so none outlives the scheduler."""
         create_task = asyncio.get_running_loop().create_task
-        tasks = core.tasks
-        abort = core.fatal.abort
 
         def done(task: asyncio.Task[None]) -> None:
             tasks.discard(task)
@@ -249,8 +253,10 @@ class AsyncioBackend(Backend):
     def event(self) -> FutureEvent:
         return FutureEvent(asyncio.get_running_loop().create_future())
 
-    async def join(self, core: Core) -> None:
-        tasks = core.tasks
+    def cancelled_exc(self) -> type[BaseException]:
+        return asyncio.CancelledError
+
+    async def join(self, tasks: set[Any]) -> None:
         if tasks:
             with anyio.CancelScope(shield=True):
                 await asyncio.wait(list(tasks))

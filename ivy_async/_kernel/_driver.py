@@ -35,14 +35,14 @@ from typing import TYPE_CHECKING, Any
 import anyio
 import anyio.lowlevel
 
-from ._current import Inside, inside
-from ._enums import RunState
+from ivy_async._current import Inside, inside
+from ivy_async._enums import RunState
+
 from ._park import RELEASED, TICK
 
 if TYPE_CHECKING:
     from ._ledger import Event
     from ._run import Run
-    from ._scheduler import Scheduler
 
 __all__ = ["Strand", "drive"]
 
@@ -91,16 +91,16 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     run = strand.run
     rec = run._rec  # the scheduler's record of the run
     inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
-    sched: Scheduler = run._sched
-    gate = sched._core.gate
+    kernel = run._kernel
+    gate = kernel.gate
     fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
     join, rejoin = fast if fast is not None else (None, None)
-    slow = sched._slow_threshold
+    slow = kernel.slow_threshold
     # Slices are timed only where a slow one is reported: the periodic loop's overrun report
     # names the slowest (a tick by hand reports no overrun). The stall watchdog needs the start.
-    timed = sched._period is not None
-    watch = sched._watch  # the stall watchdog reads what the loop executes from this record
-    ledger = sched._ledger
+    timed = kernel.period is not None
+    watch = kernel.watch  # the stall watchdog reads what the loop executes from this record
+    ledger = kernel.ledger
     clock = perf_counter
     send: Any = None
     error: BaseException | None = None
@@ -121,19 +121,19 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # The slice is over however it ended.
             if watch is not None:
                 watch.who = None
-                if not timed and watch._pending:
-                    watch.flush()  # the stall watchdog reported this slice while it ran
+                if not timed:
+                    watch.flush()  # what the stall watchdog reported of this slice
             strand.executing = False
             rec.executing -= 1
             if timed:
                 elapsed = clock() - started
                 if elapsed > slow:
-                    sched._note_slow_slice(run, elapsed)
+                    kernel.ticker.note_slow_slice(run, elapsed)
             if strand.counted:
                 ledger.pay_slice(strand)
             if rec.suspend_when_quiet and not rec.executing:
                 rec.suspend_when_quiet = False
-                sched._run_quiet(run)
+                kernel.lifecycle.run_quiet(run)
         send = None
         error = None
         if yielded is TICK and join is not None:
@@ -176,7 +176,7 @@ def _hold(
     tick) or ends; return the result to hand the body then."""
     run = strand.run
     rec = run._rec
-    ledger = run._sched._ledger
+    ledger = run._kernel.ledger
     while rec.paused:
         ledger.pay_slice(strand)
         strand.resume_event = event = ledger.event()
@@ -260,7 +260,7 @@ def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
     must reach the strand before the tick, the run's end or another resumption, wakes it
     through `_Hold`; a cancellation from anywhere else is delivered after the tick.
     """
-    gate = strand.run._sched._core.gate
+    gate = strand.run._kernel.gate
     released = False
     with anyio.CancelScope(shield=True) as hold:  # swallows its own cancellation: the hold's
         strand.resume_event = _Hold(hold)

@@ -16,14 +16,13 @@ from typing import TYPE_CHECKING
 
 import anyio.lowlevel
 
-from ._clock import Clock, TickGrid
-from ._enums import EndCondition, RunState
-from ._events import ClockStep, Tick, TickOverrun
-from ._protocols import listen
-from ._snapshot import TickStatistics
+from ivy_async._clock import Clock, TickGrid
+from ivy_async._enums import EndCondition, RunState
+from ivy_async._events import ClockStep, Tick, TickOverrun
+from ivy_async._snapshot import TickStatistics
 
 if TYPE_CHECKING:
-    from ._core import Core
+    from ._core import Kernel
     from ._run import Run
 
 __all__ = ["Ticker"]
@@ -35,7 +34,7 @@ class Ticker:
     """Ticks one scheduler (see the module docstring) and keeps its tick statistics."""
 
     __slots__ = (
-        "_core",
+        "_kernel",
         "_slowest",
         "count",
         "last",
@@ -48,10 +47,10 @@ class Ticker:
         "total",
     )
 
-    def __init__(self, core: Core, period: float | None, slow_threshold: float) -> None:
-        self._core = core
-        self.period = period
-        self.slow_threshold = slow_threshold
+    def __init__(self, kernel: Kernel) -> None:
+        self._kernel = kernel
+        self.period = kernel.period
+        self.slow_threshold = kernel.slow_threshold
         """A slice or step longer than this is named in an overrun's report."""
         self.pre_tick: list[Callable[[], None]] = []
         """Called at the start of every tick, in order (bindings, defaults, mirrors)."""
@@ -62,10 +61,6 @@ class Ticker:
         self.max = 0.0
         self.overruns = 0
         self._slowest: list[tuple[float, str]] = []
-
-    def add_pre_tick(self, fn: Callable[[], None]) -> Callable[[], None]:
-        """Call ``fn()`` at the start of every tick; returns what stops that (idempotent)."""
-        return listen(self.pre_tick, fn)
 
     def statistics(self) -> TickStatistics:
         """The tick statistics of now."""
@@ -81,10 +76,10 @@ class Ticker:
 
     async def tick(self) -> None:
         """One tick (see the module docstring)."""
-        core = self._core
-        sched = core.sched
-        lifecycle = core.lifecycle
-        ledger = core.ledger
+        kernel = self._kernel
+        sched = kernel.sched
+        lifecycle = kernel.lifecycle
+        ledger = kernel.ledger
         jobs = lifecycle.drain_jobs  # the host runs them itself (see Ledger.quiet)
         self.ticking = True
         tick_time = sched.time
@@ -94,24 +89,24 @@ class Ticker:
             self._pre_tick()
             lifecycle.serve_freed()
             yielded = await ledger.quiet(jobs)  # start segments of runs started so far
-            core.in_step = True
+            kernel.in_step = True
             try:
                 now = sched.time
                 due: list[Run] = []
-                held = core.record.enter("wait_until predicates", None)
+                held = kernel.record.enter("wait_until predicates", None)
                 try:
                     # One count at a time: each release has already marked its strands counted.
-                    ledger.owe(core.gate.release())
-                    ledger.owe(core.timers.release_due(now, due))
+                    ledger.owe(kernel.gate.release())
+                    ledger.owe(kernel.timers.release_due(now, due))
                     for run in due:
                         run._rec.wake_at = None  # its timer has fired
-                    ledger.owe(core.timers.poll_predicates())
+                    ledger.owe(kernel.timers.poll_predicates())
                 finally:
-                    core.record.leave(held)
+                    kernel.record.leave(held)
                 self.step_programs(due)
                 yielded = await ledger.quiet(jobs) or yielded
             finally:
-                core.in_step = False
+                kernel.in_step = False
             lifecycle.serve_freed()
             yielded = await ledger.quiet(jobs) or yielded
             if not yielded:
@@ -123,13 +118,13 @@ class Ticker:
             self.last = elapsed
             self.total += elapsed
             self.max = max(self.max, elapsed)
-            if core.events:
-                core.events.emit(Tick(tick_time, None, tick=self.count, duration=elapsed))
+            if kernel.events:
+                kernel.events.emit(Tick(tick_time, None, tick=self.count, duration=elapsed))
 
     def _pre_tick(self) -> None:
         """Steps 1-2: bindings, defaults (and whatever else asked to run first)."""
-        record = self._core.record
-        fatal = self._core.fatal
+        record = self._kernel.record
+        fatal = self._kernel.fatal
         held = record.enter("bindings", None)
         try:
             for hook in self.pre_tick:
@@ -144,12 +139,12 @@ class Ticker:
 
     async def periodic(self, clock: Clock) -> None:
         """Tick every period until the loop's scope is cancelled or the program stops."""
-        core = self._core
+        kernel = self._kernel
         period = self.period
         assert period is not None
-        assert core.loop_scope is not None
-        fatal = core.fatal
-        with core.loop_scope:
+        assert kernel.loop_scope is not None
+        fatal = kernel.fatal
+        with kernel.loop_scope:
             try:
                 # Tick k is due at anchor + k * period, computed exactly (TickGrid): never
                 # summed, so the grid does not drift, nor multiplied in floats, which is a hair
@@ -193,11 +188,11 @@ class Ticker:
             period * 1e3,
             named,
         )
-        events = self._core.events
+        events = self._kernel.events
         if events:
             events.emit(
                 TickOverrun(
-                    self._core.sched.time,
+                    self._kernel.sched.time,
                     None,
                     tick=self.count,
                     period=period,
@@ -207,16 +202,16 @@ class Ticker:
             )
 
     def _report_clock_step(self, step: float) -> None:
-        event = ClockStep(self._core.sched.time, None, step=step)
+        event = ClockStep(self._kernel.sched.time, None, step=step)
         logger.warning("%s", event)
-        if self._core.events:
-            self._core.events.emit(event)
+        if self._kernel.events:
+            self._kernel.events.emit(event)
 
     def note_slow_slice(self, run: Run, elapsed: float) -> None:
         """A slice of ``run`` took longer than ``slow_threshold``: keep the three slowest."""
-        watch = self._core.watch
-        if watch is not None and watch._pending:
-            watch.flush()  # the stall watchdog reported this slice while it ran
+        watch = self._kernel.watch
+        if watch is not None:
+            watch.flush()  # anything the stall watchdog reported of this slice while it ran
         slowest = self._slowest
         slowest.append((elapsed, run.command.name))
         if len(slowest) > 3:
@@ -225,12 +220,12 @@ class Ticker:
 
     def step_programs(self, due: list[Run]) -> None:
         """Step every step program owed a step this tick, inline (the fast path)."""
-        core = self._core
-        active = core.step_active
+        kernel = self._kernel
+        active = kernel.step_active
         batch = list(active)
         batch.extend(due)
-        watch = core.watch
-        raised = core.fatal.raised
+        watch = kernel.watch
+        raised = kernel.fatal.raised
         timed = self.period is not None  # only the periodic loop reports slow steps (drive)
         started = 0.0
         for run in batch:
@@ -251,8 +246,8 @@ class Ticker:
             finally:
                 if watch is not None:
                     watch.who = watch.what = None
-                    if not timed and watch._pending:
-                        watch.flush()  # the stall watchdog reported this step while it ran
+                    if not timed:
+                        watch.flush()  # what the stall watchdog reported of this step
                 if timed:
                     elapsed = perf_counter() - started
                     if elapsed > self.slow_threshold:
@@ -262,17 +257,17 @@ class Ticker:
 
     def after_step(self, run: Run, result: bool | float) -> None:
         """Act on what a step program said: finished, step again, or sleep until a deadline."""
-        core = self._core
+        kernel = self._kernel
         if result is True:
             if run.state is RunState.RUNNING or run.state is RunState.SUSPENDED:
-                core.lifecycle.end(run, RunState.FINISHED, EndCondition.NATURALLY)
+                kernel.lifecycle.end(run, RunState.FINISHED, EndCondition.NATURALLY)
             return
         if result is False:
             run._rec.wake_at = None
             if run.state is RunState.RUNNING and not run._rec.paused:
-                core.step_active[run] = None
+                kernel.step_active[run] = None
             return
-        core.step_active.pop(run, None)
+        kernel.step_active.pop(run, None)
         run._rec.wake_at = float(result)
         if run.state is RunState.RUNNING and not run._rec.paused:
-            run._rec.timer = core.timers.wake_run_at(run, run._rec.wake_at)
+            run._rec.timer = kernel.timers.wake_run_at(run, run._rec.wake_at)

@@ -3,7 +3,7 @@
 The reference behaviour: every strand parked at the gate waits on one ``anyio.Event`` per
 generation, which `PortableGate.release` sets (and replaces); a sleeper waits on an event of its
 own. A cancelled strand wakes from its event wait with the cancellation and is withdrawn (the
-gate's generation bookkeeping, `ivy_async._park`). Used on libraries without a fast path of
+gate's generation bookkeeping, `ivy_async._kernel._park`). Used on libraries without a fast path of
 their own, and on asyncio before Python 3.11 (no ``Task.cancelling()``).
 """
 
@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ivy_async._backends import Backend
-from ivy_async._park import Sleep, TickGate, Timers
+from ivy_async._kernel._backends import Backend
+from ivy_async._kernel._park import Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
-    from ivy_async._driver import Strand
+    from ivy_async._kernel._driver import Strand
 
 __all__ = ["PortableBackend", "PortableGate", "PortableTimers", "backend"]
 

@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING
 
 import anyio
 
-from ._errors import SchedulerNotRunningError
+from ivy_async._errors import SchedulerNotRunningError
 
 if TYPE_CHECKING:
-    from ._core import Core
+    from ._core import Kernel
     from ._run import Run
 
 __all__ = ["Fatal"]
@@ -28,10 +28,10 @@ logger = logging.getLogger("ivy_async")
 class Fatal:
     """The first base exception raised in user code, and how it leaves (see the module)."""
 
-    __slots__ = ("_core", "delivered", "exc", "host_calls")
+    __slots__ = ("_kernel", "delivered", "exc", "host_calls")
 
-    def __init__(self, core: Core) -> None:
-        self._core = core
+    def __init__(self, kernel: Kernel) -> None:
+        self._kernel = kernel
         self.exc: BaseException | None = None
         """The first one (None: none yet)."""
         self.delivered = False
@@ -41,13 +41,13 @@ class Fatal:
 
     def stops_program(self, exc: BaseException) -> bool:
         """A KeyboardInterrupt, SystemExit...: not a failure, nor the backend's cancellation."""
-        return not isinstance(exc, (Exception, self._core.cancelled_exc))
+        return not isinstance(exc, (Exception, self._kernel.cancelled_exc))
 
     def raised(self, run: Run, exc: BaseException) -> None:
         """User code of ``run`` raised ``exc``: that run fails; a BaseException stops everything."""
-        if isinstance(exc, self._core.cancelled_exc) and not isinstance(exc, Exception):
+        if isinstance(exc, self._kernel.cancelled_exc) and not isinstance(exc, Exception):
             raise exc
-        self._core.lifecycle.fail(run, exc)
+        self._kernel.lifecycle.fail(run, exc)
         if not isinstance(exc, Exception):
             self.abort(exc)
 
@@ -58,13 +58,13 @@ class Fatal:
         first and the bookkeeping stays whole. ``run`` is the raiser's run when the raiser is not
         that run's own task (a group's child): it fails at once.
         """
-        lifecycle = self._core.lifecycle
+        lifecycle = self._kernel.lifecycle
         if run is not None and run.state.live:
             lifecycle.fail(run, exc, from_task=False)
         if self.exc is not None:
             return  # the first one is the one that leaves; the shutdown is already on its way
         self.exc = exc
-        self._core.ledger.on_quiet = self.interrupt_host  # once every run has ended
+        self._kernel.ledger.on_quiet = self.interrupt_host  # once every run has ended
         logger.critical(
             "%s raised in command code: stopping the scheduler (every run ends)",
             type(exc).__name__,
@@ -73,15 +73,15 @@ class Fatal:
 
     def stop_everything(self) -> None:
         """The stop's job: close, stop the periodic loop, end every run."""
-        core = self._core
-        core.closing = True
-        if core.loop_scope is not None:
-            core.loop_scope.cancel()
-        core.lifecycle.cancel_everything()
+        kernel = self._kernel
+        kernel.closing = True
+        if kernel.loop_scope is not None:
+            kernel.loop_scope.cancel()
+        kernel.lifecycle.cancel_everything()
 
     def interrupt_host(self) -> None:
         """Every run has ended since the stop: interrupt the host unless a call will raise."""
-        tg = self._core.tg
+        tg = self._kernel.tg
         if not self.delivered and self.host_calls == 0 and tg is not None:
             tg.cancel_scope.cancel()  # the host's await ends; __aexit__ raises the exception
 
@@ -95,6 +95,6 @@ class Fatal:
                 f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
             ) from fatal
         with anyio.CancelScope(shield=True):
-            await self._core.ledger.quiet()  # every run has ended, hooks included
+            await self._kernel.ledger.quiet()  # every run has ended, hooks included
         self.delivered = True
         raise fatal

@@ -294,5 +294,13 @@ class Timers:
         # Entries added while polling (none can be: predicates are sync) would be in self._until.
         return count
 
+    def live_sleepers(self) -> int:
+        """Sleepers still waiting (the heap also keeps withdrawn entries until it compacts)."""
+        return sum(1 for entry in self._heap if entry.live)
+
+    def live_predicates(self) -> int:
+        """``wait_until`` predicates still pending."""
+        return sum(1 for entry in self._until if entry.live)
+
     def table_sizes(self) -> dict[str, int]:
         return {"timers": len(self._heap), "predicates": len(self._until)}

@@ -1,4 +1,4 @@
-"""The life of a run: decisions, the jobs that follow them, and the reactor that drains the jobs.
+"""The life of a run, written in one place: admission, grant, suspension, resumption, the end.
 
 Decisions are synchronous and never run user code: ``schedule``, ``cancel`` and the end of a run
 change states and ownership at once (the arbiter decides) and put the work that follows on a FIFO
@@ -6,16 +6,30 @@ of *jobs*: begin a run, deliver suspension or end hooks, resume. One reactor tas
 jobs, so a ``schedule`` called from a hook, a body or a binding is just another decision followed
 by more jobs: re-entrancy never recurses. Each queued job is owed work until it has run. The
 host's ``settle()`` and ``tick()`` drain the queue themselves before they wait (the same jobs in
-the same order, one hop fewer: `ivy_async._ledger.Ledger.quiet`); a command's own task never
-does.
+the same order, one hop fewer: `ivy_async._kernel._ledger.Ledger.quiet`); a command's own task
+never does.
+
+When every run a newcomer displaced has stopped (the handover), the newcomer goes (`go`): a
+fresh run is activated and begins, a coroutine body in a task of its own stepped by the driver,
+a step program inline, its start segment at once; a suspended run resumes, its resume hooks
+first. Ending is one path: `end` decides, the run's hooks follow (in the body's own task, after
+its code has left, or as a job for a step program), and `stopped` hands the requirements over
+and `finalize` wakes the waiters.
+
+The sections read top to bottom: jobs and the reactor; decisions; suspension; the end;
+stopping; starting and resuming.
 
 Invariants
 ----------
 - A run's state is decided before any of its consequences run; once terminal it is off ``live``
   (so scheduling its command again makes a new run) and holds nothing.
 - A RUNNING run does not begin or resume until every run it displaced has stopped
-  (``_pending_preds`` reaches zero): that is the handover. A displaced run owes the ledger from
+  (``pending_preds`` reaches zero): that is the handover. A displaced run owes the ledger from
   the decision (`Lifecycle.drain`) until it has stopped (`Lifecycle.stopped`).
+- A run's start segment, and each resumption of its strands, is owed work from the moment it is
+  decided until the strand is parked again (the driver pays it).
+- A body's end hooks run in its own task, after its code has left (shielded from cancellation),
+  and a suspension or resume hook still running goes first.
 - While a tick's slices run (``in_step``), freed requirements are collected, and the waiting
   line is served once when they have all parked; outside it, right after each operation.
 """
@@ -25,15 +39,29 @@ from __future__ import annotations
 import logging
 from collections import deque
 from collections.abc import Callable
+from time import perf_counter
 from typing import TYPE_CHECKING, Any
 
-from ._arbiter import Verdict
-from ._enums import EndCondition, InterruptedBehavior, RunState
-from ._events import Ended, Failed, HookFailed, Queued, Rejected, Resumed, Suspended
-from ._hooks import HookCall, end_calls, suspension_calls
+import anyio
+
+from ivy_async._arbiter import Verdict
+from ivy_async._enums import EndCondition, InterruptedBehavior, RunState
+from ivy_async._events import (
+    Ended,
+    Failed,
+    HookFailed,
+    Queued,
+    Rejected,
+    Resumed,
+    Started,
+    Suspended,
+)
+
+from ._driver import Strand, drive
+from ._hooks import HookCall, end_calls, resume_calls, suspension_calls
 
 if TYPE_CHECKING:
-    from ._core import Core
+    from ._core import Kernel
     from ._ledger import Event
     from ._run import Run
 
@@ -47,10 +75,10 @@ Job = Callable[..., None]
 class Lifecycle:
     """Decides what happens to runs, and runs the jobs that follow (see the module docstring)."""
 
-    __slots__ = ("_core", "_reactor_idle", "failures", "jobs", "propagate")
+    __slots__ = ("_kernel", "_reactor_idle", "failures", "jobs", "propagate")
 
-    def __init__(self, core: Core, propagate: bool) -> None:
-        self._core = core
+    def __init__(self, kernel: Kernel, propagate: bool) -> None:
+        self._kernel = kernel
         self.jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
         self._reactor_idle: Event | None = None
         self.propagate = propagate
@@ -62,17 +90,17 @@ class Lifecycle:
     def enqueue(self, job: Job, *args: Any) -> None:
         """Queue ``job(*args)`` for the reactor; it is owed work until it has run."""
         self.jobs.append((job, args))
-        self._core.ledger.owe()  # paid when the job has run (drain_jobs)
+        self._kernel.ledger.owe()  # paid when the job has run (drain_jobs)
         idle = self._reactor_idle
         if idle is not None:
             self._reactor_idle = None
             idle.set()
-        elif self._core.closing:
-            self._core.ledger.nudge()  # the shutdown drains the jobs itself
+        elif self._kernel.closing:
+            self._kernel.ledger.nudge()  # the shutdown drains the jobs itself
 
     def drain_jobs(self) -> None:
         """Run every queued job, in order, each paid however it ends."""
-        core = self._core
+        kernel = self._kernel
         jobs = self.jobs
         while jobs:
             job, args = jobs.popleft()
@@ -82,15 +110,15 @@ class Lifecycle:
             except Exception:  # pragma: no cover - a bug in ivy_async itself
                 logger.exception("ivy_async internal error in %s", job)
             except BaseException as exc:
-                if isinstance(exc, core.cancelled_exc):
+                if isinstance(exc, kernel.cancelled_exc):
                     raise
-                core.fatal.abort(exc)
+                kernel.fatal.abort(exc)
             finally:
-                core.ledger.pay()
+                kernel.ledger.pay()
 
     async def reactor(self) -> None:
         """The reactor task: drain the jobs, then sleep until the next one."""
-        make_event = self._core.ledger.event
+        make_event = self._kernel.ledger.event
         while True:
             self.drain_jobs()
             self._reactor_idle = event = make_event()
@@ -100,16 +128,16 @@ class Lifecycle:
 
     def admit(self, run: Run) -> None:
         """Decide a newly scheduled ``run``: rejected, queued, or granted (displacing holders)."""
-        core = self._core
-        events = core.events
-        sched = core.sched
-        if core.closing:
+        kernel = self._kernel
+        events = kernel.events
+        sched = kernel.sched
+        if kernel.closing:
             run.state = RunState.REJECTED
             if events:
                 events.emit(Rejected(sched.time, run, by=None))
             self.finalize(run)
             return
-        verdict, holders = core.arbiter.decide(run)
+        verdict, holders = kernel.arbiter.decide(run)
         if verdict is Verdict.REJECT:
             run.state = RunState.REJECTED
             run.blocked_by = max(holders, key=lambda h: h._priority)
@@ -117,10 +145,10 @@ class Lifecycle:
                 events.emit(Rejected(sched.time, run, by=run.blocked_by))
             self.finalize(run)
             return
-        core.live[run.command] = run
+        kernel.live[run.command] = run
         if verdict is Verdict.QUEUE:
             run.blocked_by = max(holders, key=lambda h: h._priority)
-            core.arbiter.enqueue(run)
+            kernel.arbiter.enqueue(run)
             if events:
                 events.emit(Queued(sched.time, run, behind=run.blocked_by))
             return
@@ -134,66 +162,66 @@ class Lifecycle:
 
     def serve_freed(self) -> None:
         """Serve the waiting line for the requirements freed so far (not during a tick's slices)."""
-        core = self._core
-        if not core.freed or core.in_step:
+        kernel = self._kernel
+        if not kernel.freed or kernel.in_step:
             return
-        freed, core.freed = core.freed, []
-        if core.closing:
+        freed, kernel.freed = kernel.freed, []
+        if kernel.closing:
             return
-        for run in core.arbiter.serve(freed):
+        for run in kernel.arbiter.serve(freed):
             self.grant(run)
 
     def grant(self, run: Run) -> None:
         """``run`` gets its requirements: it begins or resumes once its predecessors stopped."""
-        core = self._core
+        kernel = self._kernel
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
-        run._rec.since = core.sched.time
+        run._rec.since = kernel.sched.time
         run._rec.epoch += 1
         run.blocked_by = None
         epoch = run._rec.epoch
-        preds = core.arbiter.claim(run)
+        preds = kernel.arbiter.claim(run)
         run._rec.pending_preds = len(preds)
         for pred in preds:
             if pred._rec.drain_waiters is None:
                 pred._rec.drain_waiters = []
             pred._rec.drain_waiters.append((run, epoch))
-        if resuming and run._rec.begun and core.events:
-            core.events.emit(Resumed(core.sched.time, run))
+        if resuming and run._rec.begun and kernel.events:
+            kernel.events.emit(Resumed(kernel.sched.time, run))
         if not preds:
-            self.enqueue(self._core.starter.go, run, epoch)
+            self.enqueue(self.go, run, epoch)
 
     def drain(self, run: Run) -> None:
         """``run`` was displaced: it owes the ledger until it has stopped (`stopped`)."""
         if not run._rec.draining:
             run._rec.draining = True
-            self._core.ledger.owe()
+            self._kernel.ledger.owe()
 
     def _stop_program(self, run: Run) -> None:
         """A step program that stops executing: off the step list and the timers."""
-        core = self._core
-        core.step_active.pop(run, None)
+        kernel = self._kernel
+        kernel.step_active.pop(run, None)
         if run._rec.timer is not None:
-            core.timers.cancel(run._rec.timer)
+            kernel.timers.cancel(run._rec.timer)
             run._rec.timer = None
 
     def suspend(self, run: Run, by: Run | None) -> None:
         """Decide that ``run`` is suspended; its suspension hooks follow as a job."""
-        core = self._core
+        kernel = self._kernel
         run.state = RunState.SUSPENDED
-        run._rec.since = core.sched.time
+        run._rec.since = kernel.sched.time
         run._rec.epoch += 1
         run._rec.paused = True
-        core.freed.extend(core.arbiter.release(run, keep_draining=run._rec.begun))
-        core.arbiter.enqueue(run)
-        if core.events:
-            core.events.emit(Suspended(core.sched.time, run, by=by))
+        kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
+        kernel.arbiter.enqueue(run)
+        if kernel.events:
+            kernel.events.emit(Suspended(kernel.sched.time, run, by=by))
         if not run._rec.begun:
             return
         self.drain(run)
         if run._rec.activation is not None and run._rec.activation.program is not None:
             self._stop_program(run)
-        ledger = core.ledger
+        ledger = kernel.ledger
         for strand in run._rec.strands:
             ledger.pay_hook(strand)  # a suspended run owes nothing (see Hooks.await_hook)
         if run._rec.executing:
@@ -214,7 +242,7 @@ class Lifecycle:
 
     def cancel_everything(self) -> None:
         """End every live run at once, the queued first; no waiter starts or resumes for it."""
-        runs = list(self._core.live.values())
+        runs = list(self._kernel.live.values())
         for run in runs:
             if run.state is RunState.QUEUED:
                 self.cancel_run(run)
@@ -231,24 +259,24 @@ class Lifecycle:
         from_task: bool = False,
     ) -> None:
         """Decide that ``run`` ends; its hooks follow (in its task, or as a job)."""
-        core = self._core
+        kernel = self._kernel
         prev = run.state
         if not prev.live:
             return
         run.state = state
-        run._rec.since = core.sched.time
+        run._rec.since = kernel.sched.time
         run._rec.epoch += 1
         run._rec.end_condition = condition
-        if core.live.get(run.command) is run:
-            del core.live[run.command]
+        if kernel.live.get(run.command) is run:
+            del kernel.live[run.command]
         if prev is not RunState.RUNNING:
-            core.arbiter.withdraw(run)
+            kernel.arbiter.withdraw(run)
         else:
-            core.freed.extend(core.arbiter.release(run, keep_draining=run._rec.begun))
+            kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
         run._rec.paused = False
-        if core.events:
-            event = Ended(core.sched.time, run, state=state, condition=condition, by=by)
-            core.events.emit(event)
+        if kernel.events:
+            event = Ended(kernel.sched.time, run, state=state, condition=condition, by=by)
+            kernel.events.emit(event)
         if not run._rec.begun:
             if not run._rec.task_spawned:
                 self.finalize(run)
@@ -275,11 +303,11 @@ class Lifecycle:
             return
         run.exception = exc
         self.report(run, "failed", exc)
-        events = self._core.events
+        events = self._kernel.events
         if events:
             events.emit(
                 Failed(
-                    self._core.sched.time,
+                    self._kernel.sched.time,
                     run,
                     exception=exc,
                     where=run._scheduled_at,
@@ -300,11 +328,16 @@ class Lifecycle:
             run.command.origin,
             exc_info=exc if isinstance(exc, Exception) else None,  # Ctrl+C needs no traceback
         )
-        events = self._core.events
+        events = self._kernel.events
         if what != "failed" and events:
-            events.emit(HookFailed(self._core.sched.time, run, what=what, exception=exc))
-        if self.propagate and isinstance(exc, Exception):
-            self.failures.append(exc)  # a BaseException is raised as itself (see Fatal)
+            events.emit(HookFailed(self._kernel.sched.time, run, what=what, exception=exc))
+        if isinstance(exc, Exception):
+            self.keep_failure(exc)  # a BaseException is raised as itself (see Fatal)
+
+    def keep_failure(self, exc: BaseException) -> None:
+        """Keep ``exc`` for the next host call to raise, if failures propagate."""
+        if self.propagate:
+            self.failures.append(exc)
 
     def raise_failure(self) -> None:
         """Raise the first failure kept (``propagate_failures``), forgetting the rest."""
@@ -324,14 +357,14 @@ class Lifecycle:
             activation = run._rec.activation
             assert activation is not None
             calls = suspension_calls(activation, run._rec.frames)
-        self._core.hooks.then(run, calls, self._suspension_done)
+        self._kernel.hooks.then(run, calls, self._suspension_done)
 
     def _suspension_done(self, run: Run) -> None:
         if run.state.live and run._rec.draining:
             self.stopped(run, terminal=False)
 
     def _step_end_hooks(self, run: Run) -> None:
-        self._core.hooks.then(run, self.terminal_calls(run), self._stopped_terminal)
+        self._kernel.hooks.then(run, self.terminal_calls(run), self._stopped_terminal)
 
     def terminal_calls(self, run: Run) -> list[HookCall]:
         activation = run._rec.activation
@@ -350,14 +383,14 @@ class Lifecycle:
         """``run`` has stopped executing: release the handover to whoever waits for it."""
         if run._rec.draining:
             run._rec.draining = False
-            self._core.ledger.pay()  # owed since it began to drain (drain)
-        self._core.arbiter.stopped(run)
+            self._kernel.ledger.pay()  # owed since it began to drain (drain)
+        self._kernel.arbiter.stopped(run)
         waiters, run._rec.drain_waiters = run._rec.drain_waiters, None
         for waiter, epoch in waiters or ():
             if waiter._rec.epoch == epoch:
                 waiter._rec.pending_preds -= 1
                 if waiter._rec.pending_preds == 0:
-                    self.enqueue(self._core.starter.go, waiter, epoch)
+                    self.enqueue(self.go, waiter, epoch)
         if terminal:
             self.finalize(run)
 
@@ -368,3 +401,132 @@ class Lifecycle:
         run._rec.frames.clear()
         if run._rec.done_event is not None:
             run._rec.done_event.set()
+
+    # -- starting and resuming: the job that follows once a run may go ---------------------
+
+    def go(self, run: Run, epoch: int) -> None:
+        """All predecessors stopped: begin a fresh run, or resume a suspended one."""
+        if run._rec.epoch != epoch or run.state is not RunState.RUNNING:
+            return
+        if run._rec.begun:
+            self._resume(run, epoch)
+            return
+        run._rec.paused = False  # suspended before it began: nothing to hold, it simply begins now
+        if run._rec.task_spawned:
+            return  # its task has not run yet: it begins when it does, now that it may
+        kernel = self._kernel
+        held = kernel.record.enter(run, "start")  # a lazy command's factory runs here
+        try:
+            activation = run.command._activate(run)
+        except BaseException as exc:
+            kernel.fatal.raised(run, exc)
+            return
+        finally:
+            kernel.record.leave(held)
+        run._rec.activation = activation
+        if kernel.events:
+            kernel.events.emit(Started(kernel.sched.time, run))
+        if activation.body is not None:
+            strand = Strand(run)
+            kernel.ledger.owe_slice(strand)  # the start segment
+            run._rec.strands.append(strand)
+            run._rec.task_spawned = True
+            kernel.spawn(self._body_task, run, strand, name=f"ivy_async: {run.command.name}")
+            return
+        self._start_program(run)
+
+    def _start_program(self, run: Run) -> None:
+        """A step program's start segment, inline."""
+        kernel = self._kernel
+        activation = run._rec.activation
+        assert activation is not None
+        program = activation.program
+        assert program is not None
+        run._rec.begun = True
+        ticker = kernel.ticker
+        started = perf_counter()
+        held = kernel.record.enter(run, "start")
+        try:
+            result = program.start()
+        except BaseException as exc:
+            kernel.fatal.raised(run, exc)
+            return
+        finally:
+            kernel.record.leave(held)
+            elapsed = perf_counter() - started
+            if elapsed > ticker.slow_threshold:
+                ticker.note_slow_slice(run, elapsed)
+        ticker.after_step(run, result)
+
+    async def _body_task(self, run: Run, strand: Strand) -> None:
+        """A coroutine body's task: its start segment, its slices, then its end hooks."""
+        kernel = self._kernel
+        if not run.state.live:  # ended before its task ever ran: no hooks at all
+            kernel.ledger.pay_slice(strand)
+            self.finalize(run)
+            return
+        if run.state is RunState.SUSPENDED:  # suspended before its task ran: begin when resumed
+            kernel.ledger.pay_slice(strand)
+            run._rec.strands.remove(strand)
+            run._rec.task_spawned = False
+            return
+        run._rec.begun = True
+        activation = run._rec.activation
+        assert activation is not None
+        assert activation.body is not None
+        outer: BaseException | None = None
+        try:
+            with anyio.CancelScope() as scope:
+                run._rec.scope = scope
+                await drive(strand, activation.body(kernel.make_context(run, strand)))
+        except kernel.cancelled_exc as exc:  # cancelled from outside the scheduler
+            outer = exc
+            if run.state.live:
+                self.end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
+        except BaseException as exc:
+            kernel.fatal.raised(run, exc)
+        else:
+            if run.state.live:
+                self.end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
+        kernel.ledger.pay_slice(strand)  # (the driver has paid it on every exit)
+        with anyio.CancelScope(shield=True):
+            tail = run._rec.hook_tail
+            if tail is not None:  # a suspension or resume hook still running goes first
+                await tail.wait()
+            hooks = kernel.hooks
+            await hooks.await_all(run, hooks.call(run, self.terminal_calls(run)))
+        self.stopped(run, terminal=True)
+        self.serve_freed()
+        if outer is not None:
+            raise outer
+
+    def _resume(self, run: Run, epoch: int) -> None:
+        """Resume a suspended run: its resume hooks, then its strands and program go on."""
+        kernel = self._kernel
+        calls: list[HookCall] = []
+        if run._rec.hooks_suspended:
+            run._rec.hooks_suspended = False
+            activation = run._rec.activation
+            assert activation is not None
+            calls = resume_calls(activation, run._rec.frames)
+
+        def unpause(run: Run) -> None:
+            if run._rec.epoch != epoch or run.state is not RunState.RUNNING:
+                return
+            run._rec.paused = False
+            ledger = kernel.ledger
+            for strand in run._rec.strands:
+                if strand.resume_event is not None:
+                    ledger.owe_slice(strand)  # owed: until it is parked at the gate again
+                    strand.resume_event.set()
+                elif strand.hook_owed:
+                    ledger.owe_hook(strand)  # its hook, not held meanwhile, is owed again
+            activation = run._rec.activation
+            if activation is not None and activation.program is not None:
+                wake_at = run._rec.wake_at
+                if wake_at is None or wake_at <= kernel.sched.time:
+                    kernel.step_active[run] = None
+                else:
+                    run._rec.timer = kernel.timers.wake_run_at(run, wake_at)
+
+        kernel.hooks.then(run, calls, unpause)

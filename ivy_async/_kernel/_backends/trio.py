@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING, Any
 import trio
 import trio.lowlevel
 
-from ivy_async._backends import Backend
-from ivy_async._park import WITHDRAWN, Sleep, TickGate, Timers
+from ivy_async._kernel._backends import Backend
+from ivy_async._kernel._park import WITHDRAWN, Sleep, TickGate, Timers
 from ivy_async._sigint import guard_trio_sigint
 
 if TYPE_CHECKING:
-    from ivy_async._driver import Strand
+    from ivy_async._kernel._driver import Strand
 
 __all__ = ["TrioBackend", "TrioGate", "TrioTimers", "backend"]
 
@@ -93,6 +93,9 @@ class TrioBackend(Backend):
 
     def timers(self) -> TrioTimers:
         return TrioTimers()
+
+    def cancelled_exc(self) -> type[BaseException]:
+        return trio.Cancelled
 
     def guard_sigint(self) -> Callable[[], None] | None:
         # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count

@@ -18,13 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ._current import Inside, inside
-from ._enums import EndCondition
-from ._errors import HookTimeoutError
+from ivy_async._current import Inside, inside
+from ivy_async._enums import EndCondition
+from ivy_async._errors import HookTimeoutError
 
 if TYPE_CHECKING:
-    from ._command import Activation
-    from ._core import Core
+    from ivy_async._command import Activation
+
+    from ._core import Kernel
     from ._driver import Strand
     from ._run import Run
 
@@ -115,10 +116,10 @@ def resume_calls(activation: Activation, frames: list[Activation]) -> list[HookC
 class Hooks:
     """Calls and awaits hooks in each run's line (see the module docstring)."""
 
-    __slots__ = ("_core",)
+    __slots__ = ("_kernel",)
 
-    def __init__(self, core: Core) -> None:
-        self._core = core
+    def __init__(self, kernel: Kernel) -> None:
+        self._kernel = kernel
 
     def call(self, run: Run, calls: list[HookCall]) -> Pending:
         """Call each hook; report the ones that raise; return the awaitables still to await.
@@ -126,8 +127,8 @@ class Hooks:
         A suspension or resume hook is skipped once the run has ended (an earlier hook in the
         line may have cancelled it).
         """
-        core = self._core
-        record = core.record
+        kernel = self._kernel
+        record = kernel.record
         pending: Pending = []
         for call in calls:
             if call.passing and not run.state.live:
@@ -136,11 +137,11 @@ class Hooks:
             try:
                 result = call.fn(*call.args)
             except BaseException as exc:
-                if isinstance(exc, core.cancelled_exc):
+                if isinstance(exc, kernel.cancelled_exc):
                     raise
-                core.lifecycle.report(run, f"raised in {call.label}", exc)
+                kernel.lifecycle.report(run, f"raised in {call.label}", exc)
                 if not isinstance(exc, Exception):
-                    core.fatal.abort(exc)
+                    kernel.fatal.abort(exc)
                 continue
             finally:
                 record.leave(held)
@@ -150,23 +151,23 @@ class Hooks:
 
     def then(self, run: Run, calls: list[HookCall], then: Callable[[Run], None]) -> None:
         """Call ``calls`` in ``run``'s line of hooks, then ``then(run)`` once they all returned."""
-        core = self._core
+        kernel = self._kernel
         tail = run._rec.hook_tail
         if tail is not None:
             # An async hook of this run is still running: these wait their turn, so a run's
             # hooks never overlap and run in the order they were decided (and whoever waits
             # for this run to stop waits for all of them).
             run._rec.hook_tail = done = anyio.Event()
-            assert core.tg is not None
-            core.ledger.start_owed(core.tg, self._await_then, run, [], then, done, tail, calls)
+            assert kernel.tg is not None
+            kernel.ledger.start_owed(kernel.tg, self._await_then, run, [], then, done, tail, calls)
             return
         pending = self.call(run, calls)
         if not pending:
             then(run)
             return
         run._rec.hook_tail = done = anyio.Event()
-        assert core.tg is not None
-        core.ledger.start_owed(core.tg, self._await_then, run, pending, then, done)
+        assert kernel.tg is not None
+        kernel.ledger.start_owed(kernel.tg, self._await_then, run, pending, then, done)
 
     async def _await_then(
         self,
@@ -193,7 +194,7 @@ class Hooks:
                         continue
                     await self.await_hook(run, call.label, awaitable)
             then(run)
-            self._core.lifecycle.serve_freed()
+            self._kernel.lifecycle.serve_freed()
         finally:
             if run._rec.hook_tail is done:
                 run._rec.hook_tail = None
@@ -215,7 +216,7 @@ class Hooks:
         only while the run is not suspended: suspending the run releases it (``suspend``) and
         the driver owes it again when the run continues.
         """
-        ledger = self._core.ledger
+        ledger = self._kernel.ledger
         if strand is None:
             with ledger.owing():
                 scope = await self._bounded(run, label, awaitable)
@@ -229,19 +230,19 @@ class Hooks:
                 strand.hook_owed = False
                 ledger.pay_hook(strand)
         if scope.cancelled_caught:
-            timeout = self._core.hook_timeout
+            timeout = self._kernel.hook_timeout
             error = HookTimeoutError(label, run.command.name, timeout)
-            self._core.lifecycle.report(run, "hung", error)
+            self._kernel.lifecycle.report(run, "hung", error)
 
     async def _bounded(self, run: Run, label: str, awaitable: Awaitable[Any]) -> anyio.CancelScope:
-        core = self._core
-        with anyio.move_on_after(core.hook_timeout) as scope:
+        kernel = self._kernel
+        with anyio.move_on_after(kernel.hook_timeout) as scope:
             try:
-                await core.record.watched(run, label, awaitable)
-            except core.cancelled_exc:
+                await kernel.record.watched(run, label, awaitable)
+            except kernel.cancelled_exc:
                 raise
             except BaseException as exc:
-                core.lifecycle.report(run, f"raised in {label}", exc)
+                kernel.lifecycle.report(run, f"raised in {label}", exc)
                 if not isinstance(exc, Exception):
-                    core.fatal.abort(exc)
+                    kernel.fatal.abort(exc)
         return scope

@@ -6,18 +6,20 @@ in ivy_async tests which event loop it runs on. The choice is made the way anyio
 (``sniffio`` names the running library, and each library's backend is a module-level singleton,
 imported the first time it is asked for):
 
-- ``asyncio`` (`ivy_async._backends.asyncio`): one shared future per tick for every parked
+- ``asyncio`` (`ivy_async._kernel._backends.asyncio`): one shared future per tick for every parked
   strand, the cheapest wake-up asyncio has. It needs ``Task.cancelling()``, so on Python 3.10
   asyncio gets the portable backend.
-- ``trio`` (`ivy_async._backends.trio`): ``wait_task_rescheduled``/``reschedule``, and the
+- ``trio`` (`ivy_async._kernel._backends.trio`): ``wait_task_rescheduled``/``reschedule``, and the
   SIGINT guard (`ivy_async._sigint`).
-- any other library (`ivy_async._backends.portable`): anyio primitives only, the reference
+- any other library (`ivy_async._kernel._backends.portable`): anyio primitives only, the reference
   behaviour the fast paths must match.
 
-Each backend provides the tick gate (`ivy_async._park.TickGate`), the timers' wake-ups
-(`ivy_async._park.Timers`), the spawn of a body's task (and, for tasks outside the task group,
-the wait for them at the shutdown), the scheduler's internal events, and the SIGINT guard.
-The scheduler's backend, once it is entered, is `backend_of(scheduler)`.
+Each backend provides the tick gate (`ivy_async._kernel._park.TickGate`), the timers' wake-ups
+(`ivy_async._kernel._park.Timers`), every spawn of a run's task (a body's, a group child's: it
+receives the scheduler's task group and the abort callback, and for tasks it starts outside the
+task group, waits for them at the shutdown), the cancellation exception class, the scheduler's
+internal events, and the SIGINT guard. The scheduler's backend, once it is entered, is
+`ivy_async._kernel.backend_of(scheduler)`.
 """
 
 from __future__ import annotations
@@ -32,15 +34,14 @@ from typing import TYPE_CHECKING, Any
 import anyio
 
 if TYPE_CHECKING:
-    from ivy_async._core import Core
-    from ivy_async._ledger import Event
-    from ivy_async._park import TickGate, Timers
-    from ivy_async._scheduler import Scheduler
+    import anyio.abc
+
+    from ivy_async._kernel._ledger import Event
+    from ivy_async._kernel._park import TickGate, Timers
 
 __all__ = [
     "Backend",
     "Spawn",
-    "backend_of",
     "current_backend",
     "forced",
     "portable_backend",
@@ -66,17 +67,27 @@ class Backend(ABC):
     def timers(self) -> Timers:
         """New timers for a scheduler (made inside the running event loop)."""
 
-    def spawner(self, core: Core) -> Spawn:
-        """How ``core``'s scheduler starts a body's task: ``spawn(fn, *args, name=...)``
-        starts ``fn(*args)``. Made once, on entry; here, a task of the scheduler's task group."""
-        task_group = core.tg
-        assert task_group is not None
+    def spawner(
+        self,
+        task_group: anyio.abc.TaskGroup,
+        abort: Callable[[BaseException], None],
+        tasks: set[Any],
+    ) -> Spawn:
+        """How a scheduler starts a run's task (a body's, a group child's): ``spawn(fn, *args,
+        name=...)`` starts ``fn(*args)``. Made once, on entry, with the scheduler's task group,
+        the callback that stops everything when a task ends with a base exception (``abort``),
+        and the set of tasks started outside the task group (`join` waits for them). Here, a
+        task of the task group (which waits for its own, and hands on what they raise)."""
         return task_group.start_soon
 
-    async def join(self, core: Core) -> None:
-        """Wait for the body tasks still ending that the task group does not wait for (the
-        shutdown has ended every run; none here: the task group waits for its own)."""
+    async def join(self, tasks: set[Any]) -> None:
+        """Wait for the tasks in ``tasks`` (started by the spawner outside the task group)
+        still ending (the shutdown has ended every run; none here)."""
         return
+
+    def cancelled_exc(self) -> type[BaseException]:
+        """The event loop's cancellation exception (what a cancelled body receives)."""
+        return anyio.get_cancelled_exc_class()
 
     def event(self) -> Event:
         """A new one-shot event for the scheduler's own waits (the quiet waiters, the
@@ -152,8 +163,3 @@ def forced(backend: Backend) -> Iterator[Backend]:
         yield backend
     finally:
         _forced.remove(backend)
-
-
-def backend_of(scheduler: Scheduler) -> Backend | None:
-    """The backend ``scheduler`` chose when it was entered (``None`` before)."""
-    return scheduler._core.backend

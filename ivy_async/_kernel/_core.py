@@ -1,0 +1,289 @@
+"""The kernel object: one per scheduler, the owner of every piece of a run's life.
+
+`Kernel` holds the state that a run's life touches (the arbiter, the live runs, the ledger, the
+gate and the timers, the step set, the freed requirements, the closing flag, the task group) and
+the kernel's parts that work on it: `Lifecycle` (decisions, jobs, starting, suspending, resuming
+and ending runs), `Hooks` (hook sequencing), `Ticker` (the tick) and `Fatal` (base exceptions
+raised in user code). The parts live in the modules of this package and reach each other through
+this object; nothing outside the package writes any of it.
+
+What the rest of ivy_async may use of the kernel is the door: the methods of this class under
+"the door" below, and the functions of `ivy_async._kernel` (`kernel_of`, `scheduler_of`, ...).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Coroutine, Hashable
+from typing import TYPE_CHECKING, Any
+
+from ivy_async._arbiter import Arbiter
+from ivy_async._enums import RunState
+from ivy_async._protocols import listen
+from ivy_async._snapshot import SchedulerStatistics
+
+from ._ledger import Ledger
+from ._park import TickGate, Timers
+
+if TYPE_CHECKING:
+    import anyio
+    import anyio.abc
+
+    from ivy_async._command import Activation, Command
+    from ivy_async._events import EventBus
+    from ivy_async._scheduler import Scheduler
+    from ivy_async._watchdog import Unwatched, Watchdog
+
+    from ._backends import Backend, Spawn
+    from ._driver import Strand
+    from ._fatal import Fatal
+    from ._hooks import Hooks
+    from ._lifecycle import Lifecycle
+    from ._run import Frames, Run
+    from ._ticking import Ticker
+
+__all__ = ["ContextFactory", "Kernel"]
+
+ContextFactory = Callable[["Run", "Strand"], Any]
+"""Makes what a body receives (`ivy_async.Context`) for a run's strand: given by the scheduler,
+so the kernel starts bodies without knowing the floors above it."""
+
+
+class Kernel:
+    """A scheduler's kernel (see the module docstring)."""
+
+    __slots__ = (
+        "arbiter",
+        "backend",
+        "cancelled_exc",
+        "closing",
+        "events",
+        "fatal",
+        "freed",
+        "gate",
+        "hook_timeout",
+        "hooks",
+        "in_step",
+        "ledger",
+        "lifecycle",
+        "live",
+        "loop_scope",
+        "make_context",
+        "period",
+        "record",
+        "sched",
+        "slow_threshold",
+        "spawn",
+        "step_active",
+        "tasks",
+        "tg",
+        "ticker",
+        "timers",
+        "watch",
+    )
+
+    def __init__(
+        self,
+        sched: Scheduler,
+        *,
+        period: float | None,
+        hook_timeout: float,
+        slow_threshold: float,
+        watch: Watchdog | None,
+        record: Watchdog | Unwatched,
+        make_context: ContextFactory,
+    ) -> None:
+        self.sched = sched
+        """The facade: its ``time``, and the scheduler a run's code sees."""
+        self.events: EventBus  # set by the scheduler, whose bus needs the kernel's abort first
+        self.period = period
+        """The periodic loop's period (None: ticked by hand). Only then are slices timed."""
+        self.hook_timeout = hook_timeout
+        self.slow_threshold = slow_threshold
+        """A slice or step longer than this is named in an overrun's report."""
+        self.watch = watch
+        """The stall watchdog (None when off): its slice record is written where slices run."""
+        self.record = record
+        """The watchdog, or a record that ignores everything: for the rarer sites."""
+        self.make_context = make_context
+        self.arbiter = Arbiter()
+        self.live: dict[Command, Run] = {}
+        """Each command's live run: scheduling it again returns that run."""
+        self.backend: Backend | None = None
+        """The event loop's backend, chosen on entry (its gate and timers replace these)."""
+        self.gate = TickGate()
+        self.timers = Timers()
+        self.ledger = Ledger()
+        self.step_active: dict[Run, None] = {}
+        """Step programs owed a step at every tick."""
+        self.freed: list[Hashable] = []
+        """Requirements freed and not yet served to the waiting line."""
+        self.in_step = False
+        """While a tick's slices run: freed requirements are served once, after them."""
+        self.closing = False
+        """Shutting down (or stopping everything): nothing starts or resumes."""
+        self.tg: anyio.abc.TaskGroup | None = None
+        self.spawn: Spawn = _not_entered
+        """Starts a task of a run (a body, a group's child): the backend's, made on entry."""
+        self.tasks: set[Any] = set()
+        """Tasks the backend started outside the task group, till they are done."""
+        self.loop_scope: anyio.CancelScope | None = None
+        """The periodic loop's scope (None when ticked by hand)."""
+        self.cancelled_exc: type[BaseException] = BaseException
+        """The backend's cancellation exception, from the entry on."""
+        # The parts, set right after this by `build` (each takes this object).
+        self.lifecycle: Lifecycle
+        self.hooks: Hooks
+        self.ticker: Ticker
+        self.fatal: Fatal
+
+    @classmethod
+    def build(cls, sched: Scheduler, *, propagate: bool, **options: Any) -> Kernel:
+        """A kernel with its parts (``options``: the arguments of `Kernel`)."""
+        from ._fatal import Fatal
+        from ._hooks import Hooks
+        from ._lifecycle import Lifecycle
+        from ._ticking import Ticker
+
+        kernel = cls(sched, **options)
+        kernel.lifecycle = Lifecycle(kernel, propagate)
+        kernel.hooks = Hooks(kernel)
+        kernel.ticker = Ticker(kernel)
+        kernel.fatal = Fatal(kernel)
+        return kernel
+
+    # -- entry and exit --------------------------------------------------------------------------
+
+    def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:
+        """On entry: the backend's gate, timers, spawns, events and cancellation from now on."""
+        self.backend = backend
+        self.tg = tg
+        self.cancelled_exc = backend.cancelled_exc()
+        self.gate = backend.tick_gate()
+        self.timers = backend.timers()
+        self.spawn = backend.spawner(tg, self.fatal.abort, self.tasks)
+        self.ledger.event = backend.event
+        return backend
+
+    async def join_tasks(self) -> None:
+        """At the shutdown, every run ended: wait for the tasks still ending (`tasks`)."""
+        if self.backend is not None:
+            await self.backend.join(self.tasks)
+
+    def statistics(self) -> SchedulerStatistics:
+        """Counts of now: ticks, runs, tables and owed work (``Scheduler.statistics``)."""
+        running = suspended = queued = 0
+        for run in self.live.values():
+            state = run.state
+            if state is RunState.RUNNING:
+                running += 1
+            elif state is RunState.SUSPENDED:
+                suspended += 1
+            else:
+                queued += 1
+        tables = self.timers.table_sizes()
+        return SchedulerStatistics(
+            ticks=self.ticker.statistics(),
+            running=running,
+            suspended=suspended,
+            queued=queued,
+            held=len(self.arbiter.owner),
+            owed=self.ledger.owed,
+            stepped=len(self.step_active),
+            parked=len(self.gate),
+            sleeping=tables["timers"],
+            predicates=tables["predicates"],
+            jobs=len(self.lifecycle.jobs),
+        )
+
+    # -- the door: what the rest of ivy_async may ask of the kernel -------------------------------
+
+    def add_pre_tick(self, fn: Callable[[], None]) -> Callable[[], None]:
+        """Call ``fn()`` at the start of every tick, after those added before; returns what
+        stops that (idempotent). Bindings, default commands and mirrors use it."""
+        return listen(self.ticker.pre_tick, fn)
+
+    def pre_tick_hooks(self) -> tuple[Callable[[], None], ...]:
+        """The functions called at the start of every tick now, in order."""
+        return tuple(self.ticker.pre_tick)
+
+    def start_service(
+        self, fn: Callable[..., Coroutine[Any, Any, Any]], *args: Any, name: str
+    ) -> None:
+        """Start ``fn(*args)`` as a service task of the scheduler (a mirror's publisher): it
+        runs no command's code and is cancelled at the shutdown."""
+        assert self.tg is not None
+        self.tg.start_soon(fn, *args, name=name)
+
+    def accepting(self) -> bool:
+        """Open and not shutting down: nothing stops a new run or a handle attaching itself."""
+        return self.tg is not None and not self.closing
+
+    def report(self, run: Run, what: str, exc: BaseException) -> None:
+        """Log ``exc`` of ``run`` (``what`` happened), emit it, keep it if failures propagate."""
+        self.lifecycle.report(run, what, exc)
+
+    def keep_failure(self, exc: BaseException) -> None:
+        """Keep ``exc`` for the next host call to raise, if this scheduler propagates failures
+        (a binding's predicate that raised, say)."""
+        self.lifecycle.keep_failure(exc)
+
+    def abort(self, exc: BaseException, run: Run | None = None) -> None:
+        """A base exception (``KeyboardInterrupt``...) was raised in user code: stop everything
+        (``run``: the raiser's run, when the raiser is not that run's own task)."""
+        self.fatal.abort(exc, run)
+
+    def is_paused(self, run: Run) -> bool:
+        """``run`` is suspended: nothing of it executes until it resumes."""
+        return run._rec.paused
+
+    def is_finalized(self, run: Run) -> bool:
+        """``run``'s end hook has returned and its waiters were told."""
+        return run._rec.finalized
+
+    def frames(self, run: Run) -> Frames:
+        """``run``'s frames (its children running inline), outermost first: read them, or
+        `push_frame` and `pop_frame`."""
+        return run._rec.frames
+
+    def push_frame(self, run: Run, activation: Activation) -> None:
+        """A child starts running inline in ``run``."""
+        run._rec.frames.append(activation)
+
+    def pop_frame(self, run: Run, activation: Activation) -> None:
+        """That child has ended (nothing if it is no longer a frame of ``run``)."""
+        frames = run._rec.frames
+        if activation in frames:
+            frames.remove(activation)
+
+    def strands(self, run: Run) -> list[Strand]:
+        """``run``'s body coroutines now (read only: `add_strand`, `drop_strand` change it)."""
+        return run._rec.strands
+
+    def add_strand(self, run: Run, strand: Strand) -> None:
+        """A new body coroutine of ``run`` (a group's child): it owes its start segment."""
+        self.ledger.owe_slice(strand)
+        run._rec.strands.append(strand)
+
+    def drop_strand(self, run: Run, strand: Strand) -> None:
+        """That coroutine is over: its debts are paid and the run forgets it."""
+        self.ledger.pay_slice(strand)
+        strands = run._rec.strands
+        if strand in strands:
+            strands.remove(strand)
+
+    def on_done(self, run: Run, callback: Callable[[], None]) -> Callable[[], None]:
+        """Call ``callback()`` when ``run`` is over, before its waiters wake; returns what
+        forgets it (a proxy counts its own wake-up so)."""
+        return run._on_done(callback)
+
+    def wake_at(self, run: Run) -> float | None:
+        """A step program's next wake-up time while it sleeps, else None."""
+        return run._rec.wake_at
+
+    def since(self, run: Run) -> float:
+        """Scheduler time of ``run``'s last state change."""
+        return run._rec.since
+
+
+def _not_entered(*args: Any, **kwargs: Any) -> None:
+    raise RuntimeError("the scheduler starts tasks only once it is entered")  # pragma: no cover

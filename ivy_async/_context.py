@@ -199,7 +199,7 @@ async def run_inline(ctx: Context, cmd: Command) -> RunState:
             f"ctx.run({cmd.name!r}) in {run.command.name!r}: children nested {MAX_NESTING} deep; "
             f"{cmd.name!r} seems to contain itself (say, a lazy whose factory returns it)"
         )
-    missing = cmd.requires - run._requires
+    missing = cmd.requires - run.requires
     if missing:
         names = ", ".join(sorted(repr(r) for r in missing))
         raise RequirementError(

@@ -346,6 +346,11 @@ class EventBus:
         self._closed = False
         self._delivering = 0  # > 0 while callbacks run: the scheduler refuses re-entry then
 
+    @property
+    def delivering(self) -> bool:
+        """True while subscribers' callbacks run (the scheduler refuses re-entry then)."""
+        return self._delivering > 0
+
     def __bool__(self) -> bool:
         """True when an event would reach anyone (a subscriber, a stream or the log)."""
         return bool(self._subscribers or self._streams) or logger.isEnabledFor(logging.INFO)

@@ -30,8 +30,8 @@ from ._command import Command, check_command
 from ._context import Context
 from ._current import closed, current_scheduler, inside, opened, scheduler_var
 from ._errors import IvyError, IvyTypeError, IvyValueError, SchedulerNotRunningError
-from ._events import EventBus, Scheduled, reentry_error
-from ._kernel import Kernel, Run, current_backend, kernel_of_run
+from ._events import Scheduled, reentry_error
+from ._kernel import Kernel, Run, kernel_of_run
 from ._snapshot import SchedulerStatistics, Snapshot, take_snapshot
 from ._validate import check_seconds, user_location
 from ._watchdog import UNWATCHED, Watchdog, check_stall_options
@@ -74,7 +74,7 @@ def _wrong_thread(what: str) -> IvyError:
 def _tick_inside(run: Run) -> IvyError:
     return IvyError(
         f"Scheduler.tick: called from inside command {run.command.name!r} "
-        f"(scheduled at {run._scheduled_at}); a command cannot tick its own "
+        f"(scheduled at {run.scheduled_at}); a command cannot tick its own "
         "scheduler (that is a tick inside a tick): await ctx.tick() to wait for the "
         "next one, or ctx.scheduler.settle() to let other effects happen"
     )
@@ -135,7 +135,7 @@ class Scheduler:
             record=UNWATCHED if watch is None else watch,
             make_context=Context,
         )
-        self.events = kernel.events = EventBus(on_fatal=kernel.fatal.abort)
+        self.events = kernel.events
         """Subscribe to typed events: ``sched.events.subscribe(print)``."""
         self._open = False
         self._used = False
@@ -152,21 +152,16 @@ class Scheduler:
         self._used = True
         kernel = self._kernel
         self._thread = threading.get_ident()
-        tg = anyio.create_task_group()
-        await tg.__aenter__()
         # The backend is chosen once, here: the gate, the timers, the spawns and the
         # cancellation are its own.
-        backend = kernel.take_backend(current_backend(), tg)
+        backend = await kernel.open()
         self._unguard_sigint = backend.guard_sigint()
         self._open = True
         opened(self)
         self._token = scheduler_var.set(self)
-        tg.start_soon(kernel.lifecycle.reactor, name="ivy_async reactor")
+        kernel.start_tasks(self._clock)
         if self._watch is not None:
             self._watch.start()
-        if self._period is not None:
-            kernel.loop_scope = anyio.CancelScope()
-            tg.start_soon(kernel.ticker.periodic, self._clock, name="ivy_async periodic loop")
         return self
 
     async def __aexit__(
@@ -176,12 +171,11 @@ class Scheduler:
         tb: TracebackType | None,
     ) -> bool:
         kernel = self._kernel
-        assert kernel.tg is not None
         fatal = kernel.fatal
-        fatal.host_calls += 1
+        fatal.enter_host()
         try:
             with anyio.CancelScope(shield=True):
-                await self._shutdown()
+                await kernel.shutdown()
         finally:
             self._open = False
             if self._watch is not None:
@@ -189,38 +183,21 @@ class Scheduler:
                 self._watch.flush()
             closed(self)
             self.events.close()  # every run has ended: event streams end too
-            await kernel.join_tasks()  # body tasks outside the task group
-            kernel.tg.cancel_scope.cancel()
             try:
-                await kernel.tg.__aexit__(None, None, None)
+                await kernel.close()  # the tasks still ending, then the task group
             finally:
                 if self._unguard_sigint is not None:
                     self._unguard_sigint()  # trio's own handler again
             if self._token is not None:
                 scheduler_var.reset(self._token)
-        if fatal.exc is not None and not fatal.delivered:
+        undelivered = fatal.take_undelivered()
+        if undelivered is not None and exc is not undelivered:
             # Raised in user code while the host was elsewhere (it was cancelled to get here, or
             # it left the block normally): the exception leaves the block unchanged.
-            fatal.delivered = True
-            if exc is not fatal.exc:
-                raise fatal.exc
+            raise undelivered
         if exc is None:
             kernel.lifecycle.raise_failure()
         return False
-
-    async def _shutdown(self) -> None:
-        """End every started run (hooks included), withdraw the queued, start nothing."""
-        kernel = self._kernel
-        kernel.closing = True
-        if kernel.loop_scope is not None:
-            kernel.loop_scope.cancel()
-        kernel.lifecycle.cancel_everything()
-        ledger = kernel.ledger
-        while True:
-            kernel.lifecycle.drain_jobs()
-            if ledger.owed == 0:
-                break
-            await ledger.next_quiet()
 
     def _check_open(self, what: str) -> None:
         if not self._open:
@@ -230,7 +207,7 @@ class Scheduler:
                 "`async with Scheduler() as sched:`"
             )
         self._check_thread(what)
-        if self.events._delivering:
+        if self.events.delivering:
             raise reentry_error(what)
 
     def _check_thread(self, what: str) -> None:
@@ -381,14 +358,14 @@ class Scheduler:
             if await kernel.ledger.settle_inside(caller.strand, kernel.lifecycle.serve_freed):
                 kernel.lifecycle.raise_failure()
             return
-        fatal.host_calls += 1
+        fatal.enter_host()
         try:
             kernel.lifecycle.serve_freed()
             # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
             if not await kernel.ledger.quiet(None if caller else kernel.lifecycle.drain_jobs):
                 await anyio.lowlevel.checkpoint()
         finally:
-            fatal.host_calls -= 1
+            fatal.leave_host()
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         kernel.lifecycle.raise_failure()
@@ -410,11 +387,11 @@ class Scheduler:
         fatal = kernel.fatal
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
-        fatal.host_calls += 1
+        fatal.enter_host()
         try:
             await kernel.ticker.tick()
         finally:
-            fatal.host_calls -= 1
+            fatal.leave_host()
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         kernel.lifecycle.raise_failure()

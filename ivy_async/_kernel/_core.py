@@ -16,20 +16,23 @@ from __future__ import annotations
 from collections.abc import Callable, Coroutine, Hashable
 from typing import TYPE_CHECKING, Any
 
+import anyio
+
 from ivy_async._arbiter import Arbiter
 from ivy_async._enums import RunState
+from ivy_async._events import EventBus
 from ivy_async._protocols import listen
 from ivy_async._snapshot import SchedulerStatistics
 
+from ._backends import current_backend
 from ._ledger import Ledger
 from ._park import TickGate, Timers
 
 if TYPE_CHECKING:
-    import anyio
     import anyio.abc
 
+    from ivy_async._clock import Clock
     from ivy_async._command import Activation, Command
-    from ivy_async._events import EventBus
     from ivy_async._scheduler import Scheduler
     from ivy_async._watchdog import Unwatched, Watchdog
 
@@ -94,7 +97,7 @@ class Kernel:
     ) -> None:
         self.sched = sched
         """The facade: its ``time``, and the scheduler a run's code sees."""
-        self.events: EventBus  # set by the scheduler, whose bus needs the kernel's abort first
+        self.events: EventBus  # set by `build`: the bus needs the kernel's abort first
         self.period = period
         """The periodic loop's period (None: ticked by hand). Only then are slices timed."""
         self.hook_timeout = hook_timeout
@@ -148,10 +151,49 @@ class Kernel:
         kernel.lifecycle = Lifecycle(kernel, propagate)
         kernel.hooks = Hooks(kernel)
         kernel.ticker = Ticker(kernel)
-        kernel.fatal = Fatal(kernel)
+        kernel.fatal = fatal = Fatal(kernel)
+        kernel.events = EventBus(on_fatal=fatal.abort)
         return kernel
 
     # -- entry and exit --------------------------------------------------------------------------
+
+    async def open(self) -> Backend:
+        """On entry: the task group, and the running event loop's backend (`take_backend`)."""
+        tg = anyio.create_task_group()
+        await tg.__aenter__()
+        return self.take_backend(current_backend(), tg)
+
+    def start_tasks(self, clock: Clock) -> None:
+        """Once entered: the reactor, and the periodic loop on ``clock`` (if it has a period)."""
+        tg = self.tg
+        assert tg is not None
+        tg.start_soon(self.lifecycle.reactor, name="ivy_async reactor")
+        if self.period is not None:
+            self.loop_scope = anyio.CancelScope()
+            tg.start_soon(self.ticker.periodic, clock, name="ivy_async periodic loop")
+
+    async def shutdown(self) -> None:
+        """End every started run (hooks included), withdraw the queued, start nothing; return
+        once nothing is owed."""
+        self.closing = True
+        if self.loop_scope is not None:
+            self.loop_scope.cancel()
+        lifecycle = self.lifecycle
+        lifecycle.cancel_everything()
+        ledger = self.ledger
+        while True:
+            lifecycle.drain_jobs()
+            if ledger.owed == 0:
+                break
+            await ledger.next_quiet()
+
+    async def close(self) -> None:
+        """After the shutdown: wait for the tasks still ending, then close the task group."""
+        tg = self.tg
+        assert tg is not None
+        await self.join_tasks()
+        tg.cancel_scope.cancel()
+        await tg.__aexit__(None, None, None)
 
     def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:
         """On entry: the backend's gate, timers, spawns, events and cancellation from now on."""

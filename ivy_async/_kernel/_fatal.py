@@ -39,6 +39,21 @@ class Fatal:
         self.host_calls = 0
         """Host calls (tick, settle, the exit) running now: one of them will raise it."""
 
+    def enter_host(self) -> None:
+        """A host call (tick, settle, the exit) begins: it will raise the exception, if any."""
+        self.host_calls += 1
+
+    def leave_host(self) -> None:
+        """That host call has returned (or raised)."""
+        self.host_calls -= 1
+
+    def take_undelivered(self) -> BaseException | None:
+        """At the exit: the exception no host call has raised yet (now counted as raised)."""
+        if self.exc is None or self.delivered:
+            return None
+        self.delivered = True
+        return self.exc
+
     def stops_program(self, exc: BaseException) -> bool:
         """A KeyboardInterrupt, SystemExit...: not a failure, nor the backend's cancellation."""
         return not isinstance(exc, (Exception, self._kernel.cancelled_exc))

@@ -75,13 +75,13 @@ Job = Callable[..., None]
 class Lifecycle:
     """Decides what happens to runs, and runs the jobs that follow (see the module docstring)."""
 
-    __slots__ = ("_kernel", "_reactor_idle", "failures", "jobs", "propagate")
+    __slots__ = ("_kernel", "_reactor_idle", "failures", "jobs", "propagate_failures")
 
     def __init__(self, kernel: Kernel, propagate: bool) -> None:
         self._kernel = kernel
         self.jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
         self._reactor_idle: Event | None = None
-        self.propagate = propagate
+        self.propagate_failures = propagate
         """Keep command failures (``failures``) for the next host call to raise."""
         self.failures: list[BaseException] = []
 
@@ -336,7 +336,7 @@ class Lifecycle:
 
     def keep_failure(self, exc: BaseException) -> None:
         """Keep ``exc`` for the next host call to raise, if failures propagate."""
-        if self.propagate:
+        if self.propagate_failures:
             self.failures.append(exc)
 
     def raise_failure(self) -> None:

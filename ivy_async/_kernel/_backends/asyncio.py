@@ -20,8 +20,9 @@ Invariants
 ----------
 - The shared future and every strand's own future complete only in `AsyncioGate.release` (or
   are cancelled): a strand that wakes normally was released.
-- ``_future`` is never a done future while strands park: `AsyncioGate.collateral` replaces a
-  cancelled one, `AsyncioGate.release` a resolved one.
+- A strand never parks on a done shared future: `AsyncioGate.join` (and `park`) replace a
+  cancelled one before parking on it, the first strand woken by its cancellation replaces it
+  (`AsyncioGate.collateral`), and `AsyncioGate.release` replaces a resolved one.
 """
 
 from __future__ import annotations
@@ -77,6 +78,8 @@ class AsyncioGate(TickGate):
         gen = self._enter(strand)
         try:
             future = self._future
+            if future.cancelled():
+                future = self._renew(future)
             while strand.park_gen == gen:
                 try:
                     yield from future
@@ -98,6 +101,8 @@ class AsyncioGate(TickGate):
         strand.park_gen = gen
         self._parked.append(strand)
         future = self._future
+        if future.cancelled():  # a parked task was cancelled since: never park on that one
+            future = self._renew(future)
         future._asyncio_future_blocking = True
         return future
 
@@ -142,11 +147,15 @@ class AsyncioGate(TickGate):
         """
         if not (isinstance(exc, asyncio.CancelledError) and future.cancelled()):
             return False
-        if _task_cancelling():
-            return False
         if self._future is future:
-            self._future = future.get_loop().create_future()
-        return True
+            self._renew(future)  # whoever wakes first, the cancelled task or another
+        return not _task_cancelling()
+
+    def _renew(self, cancelled: asyncio.Future[None]) -> asyncio.Future[None]:
+        """The shared future was cancelled (a task parked on it was): a fresh one for the
+        strands that park from now on (those on the old one are awake already)."""
+        self._future = future = cancelled.get_loop().create_future()
+        return future
 
     def own_future(self) -> asyncio.Future[None]:
         """A future of its own for a strand woken collaterally, till the release.

@@ -9,11 +9,14 @@ then ``clock_ns()`` around the timed ticks with the cyclic GC collected and paus
 from __future__ import annotations
 
 import gc
+import os
 import statistics
+import sys
 import time
 import tracemalloc
 from collections import deque
 from collections.abc import Awaitable, Callable, Coroutine
+from types import CodeType, FrameType
 from typing import Any, NamedTuple, TypeVar
 
 import anyio
@@ -36,6 +39,7 @@ from .peers._timing import clock_ns, gc_paused
 
 __all__ = [
     "BACKENDS",
+    "HandoverCalls",
     "HandoverResult",
     "PeriodicResult",
     "available_backends",
@@ -43,6 +47,7 @@ __all__ = [
     "busy_coroutine_us",
     "composition_us",
     "handover",
+    "handover_calls",
     "memory_per_parked_run",
     "mixed_us",
     "parked_us",
@@ -464,6 +469,124 @@ async def handover(
             run.cancel()
             await sched.settle()
     return HandoverResult(statistics.median(to_end), statistics.median(to_first), max_ticks)
+
+
+class HandoverCalls(NamedTuple):
+    """Python calls from ``schedule(newcomer)`` to the newcomer's first line, the victim's end
+    hook included, counted with ``sys.setprofile`` (deterministic: no clock involved)."""
+
+    calls: int
+    """Every Python function called (ivy_async's, the event loop's, anyio's, the hooks')."""
+    ivy_calls: int
+    """Those of ivy_async's own modules."""
+    modules: int
+    """ivy_async modules crossed, the kernel (``ivy_async/_kernel/``) counted as one."""
+    files: int
+    """ivy_async source files crossed (each of the kernel's modules counted apart)."""
+    switches: int
+    """Module switches along the way (the kernel counted as one module)."""
+    extra_ticks: int
+    """Ticks taken before the newcomer's first line (0: within the call and its settle)."""
+    path: str
+    """The modules crossed, in order (the kernel as ``_kernel``)."""
+
+
+_PACKAGE = os.path.join(os.path.dirname(os.path.abspath(ivy_async.__file__)), "")
+
+
+def _module_of(code: CodeType, whole_kernel: bool) -> str | None:
+    """``code``'s ivy_async module (relative name), or None for code outside ivy_async."""
+    filename = code.co_filename
+    if not filename.startswith(_PACKAGE):
+        return None
+    name = filename[len(_PACKAGE) :].removesuffix(".py")
+    if whole_kernel and name.startswith("_kernel"):
+        return "_kernel"
+    return name
+
+
+async def handover_calls(victim_kind: str, interrupted: str, repeat: int = 3) -> HandoverCalls:
+    """Count the calls of one handover: a ``victim_kind`` (``"coroutine"`` or ``"built"``)
+    victim, ended (``interrupted="end"``) or suspended (``"suspend"``), and a newcomer of the
+    same kind; the last of ``repeat`` handovers is counted (the first ones warm the caches)."""
+    behavior = InterruptedBehavior.SUSPEND if interrupted == "suspend" else InterruptedBehavior.END
+    calls: list[CodeType] = []
+    ended: list[EndCondition] = []
+
+    def profile(frame: FrameType, event: str, arg: object) -> None:
+        if event == "call":
+            calls.append(frame.f_code)
+
+    def first_line() -> None:
+        sys.setprofile(None)
+
+    async def victim_body(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    async def newcomer_body(ctx: Context) -> None:
+        first_line()
+        while True:
+            await ctx.tick()
+
+    if victim_kind == "coroutine":
+        victim = Command(
+            victim_body, name="victim", requires=("arm",), on_end=ended.append, interrupted=behavior
+        )
+        newcomer = Command(newcomer_body, name="newcomer", requires=("arm",), priority=1)
+    else:
+        victim = (
+            Command.build()
+            .named("victim")
+            .set_execute(_noop)
+            .requiring("arm")
+            .set_end(ended.append)
+            .set_interrupted_behavior(behavior)
+        )
+        newcomer = (
+            Command.build()
+            .named("newcomer")
+            .set_execute(_noop)
+            .requiring("arm")
+            .set_start(first_line)
+            .set_priority(1)
+        )
+    ticks = 0
+    async with Scheduler(period=None, clock=VirtualClock()) as sched:
+        for _ in range(repeat):
+            calls.clear()
+            ended.clear()
+            sched.schedule(victim)
+            await sched.settle()
+            await sched.tick()
+            await sched.tick()  # the victim is mid-run
+            sys.setprofile(profile)
+            try:
+                run = sched.schedule(newcomer)
+                await sched.settle()
+                ticks = 0
+                while sys.getprofile() is not None and ticks < 5:
+                    await sched.tick()
+                    ticks += 1
+            finally:
+                sys.setprofile(None)
+            if not ended:
+                raise RuntimeError("handover calls: the victim's end hook was not called")
+            run.cancel()
+            sched.cancel(victim)
+            await sched.settle()
+    whole = [m for m in (_module_of(c, True) for c in calls) if m is not None]
+    files = {m for m in (_module_of(c, False) for c in calls) if m is not None}
+    path = [m for i, m in enumerate(whole) if i == 0 or whole[i - 1] != m]
+    return HandoverCalls(
+        calls=len(calls),
+        ivy_calls=len(whole),
+        modules=len(set(whole)),
+        files=len(files),
+        switches=len(path) - 1,
+        extra_ticks=ticks,
+        path=" → ".join(path),
+    )
 
 
 # -- the waiting line -----------------------------------------------------------------------------

@@ -76,6 +76,8 @@ class _ChildStrand(Strand):
 
     __slots__ = ("group", "hold", "index", "starting")
 
+    own_task = True
+
     def __init__(self, run: Run, group: Group, index: int) -> None:
         super().__init__(run)
         self.group = group

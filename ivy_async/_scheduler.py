@@ -259,15 +259,19 @@ class Scheduler:
 
         A command has at most one live run: scheduling it again returns that run unchanged.
         """
-        self._check_open("schedule")
+        if not self._open or self._thread != threading.get_ident() or self.events.delivering:
+            self._check_open("schedule")  # raises (one test on the hot path)
         check_command(cmd, "Scheduler.schedule")
-        existing = self._kernel.live.get(cmd)
+        kernel = self._kernel
+        existing = kernel.live.get(cmd)
         if existing is not None:
             return existing
-        run = Run(cmd, self._kernel, user_location())
-        if self.events:
-            self.events.emit(Scheduled(self.time, run))
-        self._kernel.lifecycle.admit(run)
+        now = self.time
+        run = Run(cmd, kernel, user_location(), now)
+        events = self.events
+        if events:
+            events.emit(Scheduled(now, run))
+        kernel.lifecycle.admit(run, now)
         return run
 
     def cancel(self, target: Command | Run) -> None:
@@ -347,32 +351,14 @@ class Scheduler:
         Displaced runs have ended or suspended (hooks returned), started and resumed runs have run
         up to their next await. Foreign awaits (a socket read) are not waited for.
         """
-        self._check_open("settle")
-        kernel = self._kernel
-        fatal = kernel.fatal
-        if fatal.exc is not None:  # (no coroutine per call on the hot path)
-            await fatal.raise_fatal()
-        caller = inside.get()
-        if caller is not None and caller.strand is not None:
-            # From a body: every effect but this very slice (see Ledger.settle_inside).
-            if await kernel.ledger.settle_inside(caller.strand, kernel.lifecycle.serve_freed):
-                kernel.lifecycle.raise_failure()
-            return
-        fatal.enter_host()
-        try:
-            kernel.lifecycle.serve_freed()
-            # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
-            if not await kernel.ledger.quiet(None if caller else kernel.lifecycle.drain_jobs):
-                await anyio.lowlevel.checkpoint()
-        finally:
-            fatal.leave_host()
-        if fatal.exc is not None:  # (no coroutine per call on the hot path)
-            await fatal.raise_fatal()
-        kernel.lifecycle.raise_failure()
+        if not self._open or self._thread != threading.get_ident() or self.events.delivering:
+            self._check_open("settle")  # raises (one test on the hot path)
+        await self._kernel.settle(inside.get())
 
     async def tick(self) -> None:
         """One tick: bindings, defaults, release parked runs, wait for their slices."""
-        self._check_open("tick")
+        if not self._open or self._thread != threading.get_ident() or self.events.delivering:
+            self._check_open("tick")  # raises
         if self._period is not None:
             raise IvyError(
                 f"Scheduler.tick: this scheduler ticks itself every {self._period:g} s; "
@@ -384,14 +370,4 @@ class Scheduler:
         kernel = self._kernel
         if kernel.ticker.ticking:
             raise IvyError("Scheduler.tick: a tick is already in progress (do not nest ticks)")
-        fatal = kernel.fatal
-        if fatal.exc is not None:  # (no coroutine per call on the hot path)
-            await fatal.raise_fatal()
-        fatal.enter_host()
-        try:
-            await kernel.ticker.tick()
-        finally:
-            fatal.leave_host()
-        if fatal.exc is not None:  # (no coroutine per call on the hot path)
-            await fatal.raise_fatal()
-        kernel.lifecycle.raise_failure()
+        await kernel.host_tick()

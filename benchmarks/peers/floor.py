@@ -20,7 +20,7 @@ from ._timing import clock_ns, gc_paused, median
 if TYPE_CHECKING:
     import trio
 
-__all__ = ["floor_tick_us", "trio_floor_tick_us"]
+__all__ = ["asyncio_handover_floor_us", "floor_tick_us", "trio_floor_tick_us"]
 
 _WARMUP_TICKS = 20
 
@@ -85,6 +85,50 @@ async def floor_tick_us(n: int, ticks: int, rounds: int) -> float:
         raise ValueError("n must be >= 1")
     await _asyncio_round(n, min(ticks, 10))
     return median([await _asyncio_round(n, ticks) for _ in range(rounds)])
+
+
+async def asyncio_handover_floor_us(samples: int) -> float:
+    """Median microseconds of the bare-asyncio floor of a coroutine handover.
+
+    A task is parked on the tick's shared future; it is cancelled, its ``finally`` runs (the
+    end hook) and starts the newcomer's task, whose first line is the end of the sample:
+    exactly what ivy_async's coroutine handover must do at least, with no scheduler at all.
+    """
+    loop = asyncio.get_running_loop()
+    tick: asyncio.Future[None] = loop.create_future()
+    marks: list[int] = [0]
+    first: list[asyncio.Future[None]] = [loop.create_future()]
+    tasks: list[asyncio.Task[None]] = []
+
+    async def newcomer() -> None:
+        marks[0] = clock_ns()  # its first line
+        first[0].set_result(None)
+        await tick
+
+    async def victim() -> None:
+        try:
+            while True:
+                await tick
+        finally:
+            tasks.append(loop.create_task(newcomer()))  # the end hook has run: hand over
+
+    times: list[float] = []
+    for i in range(samples + _WARMUP_TICKS):
+        task = loop.create_task(victim())
+        await asyncio.sleep(0)  # parked on the tick's future
+        first[0] = loop.create_future()
+        with gc_paused():
+            start = clock_ns()
+            task.cancel()
+            await first[0]
+            elapsed = marks[0] - start
+        if i >= _WARMUP_TICKS:
+            times.append(elapsed / 1000.0)
+        tasks.append(task)
+    for task in tasks:
+        task.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    return median(times)
 
 
 class _TrioGate:

@@ -17,6 +17,7 @@ from collections.abc import Callable, Coroutine, Hashable
 from typing import TYPE_CHECKING, Any
 
 import anyio
+import anyio.lowlevel
 
 from ivy_async._arbiter import Arbiter
 from ivy_async._enums import RunState
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
 
     from ivy_async._clock import Clock
     from ivy_async._command import Activation, Command
+    from ivy_async._current import Inside
     from ivy_async._scheduler import Scheduler
     from ivy_async._watchdog import Unwatched, Watchdog
 
@@ -57,6 +59,7 @@ class Kernel:
     __slots__ = (
         "arbiter",
         "backend",
+        "cancel_scope",
         "cancelled_exc",
         "closing",
         "events",
@@ -71,6 +74,7 @@ class Kernel:
         "live",
         "loop_scope",
         "make_context",
+        "new_scope",
         "period",
         "record",
         "sched",
@@ -133,6 +137,11 @@ class Kernel:
         """The periodic loop's scope (None when ticked by hand)."""
         self.cancelled_exc: type[BaseException] = BaseException
         """The backend's cancellation exception, from the entry on."""
+        self.cancel_scope: Callable[[anyio.CancelScope], None] = _cancel_now
+        """Ends what runs in a run's own scope (the body's task): the backend's, from the entry
+        on (on asyncio, without anyio's per-cancel repr of the calling task)."""
+        self.new_scope: Callable[..., anyio.CancelScope] = anyio.CancelScope
+        """Makes a run's cancel scope (the backend's class, without anyio's dispatch)."""
         # The parts, set right after this by `build` (each takes this object).
         self.lifecycle: Lifecycle
         self.hooks: Hooks
@@ -195,6 +204,43 @@ class Kernel:
         tg.cancel_scope.cancel()
         await tg.__aexit__(None, None, None)
 
+    async def settle(self, caller: Inside | None) -> None:
+        """``Scheduler.settle()`` (its checks made), from ``caller``'s code (None: the host)."""
+        fatal = self.fatal
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        lifecycle = self.lifecycle
+        if caller is not None and caller.strand is not None:
+            # From a body: every effect but this very slice (see Ledger.settle_inside).
+            if await self.ledger.settle_inside(caller.strand, lifecycle.serve_freed):
+                lifecycle.raise_failure()
+            return
+        fatal.host_calls += 1
+        try:
+            lifecycle.serve_freed()
+            # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
+            if not await self.ledger.quiet(None if caller else lifecycle.drain_jobs):
+                await anyio.lowlevel.checkpoint()
+        finally:
+            fatal.host_calls -= 1
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        lifecycle.raise_failure()
+
+    async def host_tick(self) -> None:
+        """``Scheduler.tick()`` (its checks made): one tick, and what it raises."""
+        fatal = self.fatal
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        fatal.host_calls += 1
+        try:
+            await self.ticker.tick()
+        finally:
+            fatal.host_calls -= 1
+        if fatal.exc is not None:  # (no coroutine per call on the hot path)
+            await fatal.raise_fatal()
+        self.lifecycle.raise_failure()
+
     def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:
         """On entry: the backend's gate, timers, spawns, events and cancellation from now on."""
         self.backend = backend
@@ -203,6 +249,8 @@ class Kernel:
         self.gate = backend.tick_gate()
         self.timers = backend.timers()
         self.spawn = backend.spawner(tg, self.fatal.abort, self.tasks)
+        self.cancel_scope = backend.cancel
+        self.new_scope = backend.cancel_scope_class()
         self.ledger.event = backend.event
         return backend
 
@@ -325,6 +373,10 @@ class Kernel:
     def since(self, run: Run) -> float:
         """Scheduler time of ``run``'s last state change."""
         return run._rec.since
+
+
+def _cancel_now(scope: anyio.CancelScope) -> None:
+    scope.cancel()  # pragma: no cover - no body runs before the entry
 
 
 def _not_entered(*args: Any, **kwargs: Any) -> None:

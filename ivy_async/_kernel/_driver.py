@@ -22,7 +22,8 @@ Invariants
 - While the run is suspended, nothing is sent or thrown into the body.
 - The wait for resumption is shielded (trio's cancel-scope stack demands the body's own scopes be
   left alone); ending a suspended run wakes the wait, and the driver delivers the cancellation to
-  the body itself with a checkpoint of its own.
+  the body itself with a checkpoint of its own (sending it first if the backend's is still on
+  its way).
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ if TYPE_CHECKING:
 
 __all__ = ["Strand", "drive"]
 
-_RUNNING = RunState.RUNNING  # checked first, by identity: RunState.live is a (slow) property
+# Checked by identity: RunState.live is a (slow) property. A strand's run is never QUEUED.
+_RUNNING = RunState.RUNNING
+_SUSPENDED = RunState.SUSPENDED
 
 
 class Strand:
@@ -79,6 +82,9 @@ class Strand:
         self.resume_event: Event | _Hold | None = None
         self.task: Any = None  # trio: the strand's task, for the gate (see _backends.trio)
         self.gate_abort: Any = None  # trio: its abort function at the gate
+
+    own_task = False
+    """A strand with a task of its own, not its run's (a group's child): see `cancel_task`."""
 
     def cancel_task(self) -> None:
         """The run ended: end this strand's own task at once, if it is not the run's (a
@@ -163,7 +169,8 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 error = exc
         if rec.paused:  # woken while suspended: hold the result, execute nothing
             send, error = yield from _hold(strand, send, error)
-        if run.state is not _RUNNING and not run.state.live:
+        state = run.state
+        if state is not _RUNNING and state is not _SUSPENDED:  # ended while it waited
             error = yield from _ended(strand, error)
 
 
@@ -186,10 +193,7 @@ def _hold(
         if not run.state.live:
             # Ended while suspended: the task's scope is cancelled; deliver that to the body.
             if error is None:
-                try:
-                    yield from anyio.lowlevel.checkpoint().__await__()
-                except BaseException as exc:
-                    error = exc
+                error = yield from _cancellation(strand)
             break
         # Resumed: continue where it stopped, at the next tick. The scheduler counted the
         # resumption; it is accounted for once this strand is parked at the gate again (and
@@ -224,11 +228,33 @@ def _ended(
         # Ended while its wake-up was already on its way (released by this tick before another
         # slice cancelled it, or a foreign await that completed): the body must not run another
         # slice. Its task's scope is cancelled; deliver that instead.
-        try:
-            yield from anyio.lowlevel.checkpoint().__await__()
-        except BaseException as exc:
-            error = exc
+        error = yield from _cancellation(strand)
+    else:
+        _sent(strand)  # what the body gets now must meet the run's own cancellation
     return error
+
+
+def _sent(strand: Strand) -> None:
+    """Make sure the cancellation of ``strand``'s ended run has been sent before the body gets
+    anything: the backend may send it a moment after the decision (asyncio's comes from a
+    callback of the loop, `Backend.cancel`), and a body woken before that must meet it now,
+    not run another slice (nor take a cancellation of its own scope for the last word)."""
+    scope = strand.run._rec.scope
+    if scope is not None and not scope.cancel_called:
+        scope.cancel()  # the backend's own, still on its way, then does nothing
+
+
+@types.coroutine
+def _cancellation(strand: Strand) -> Generator[Any, Any, BaseException | None]:
+    """The cancellation of ``strand``'s ended run, taken at a checkpoint of the driver's own:
+    what to throw into the body, or ``None`` when the body's own shielded scope keeps it out
+    (the body then goes on, as it asked)."""
+    _sent(strand)
+    try:
+        yield from anyio.lowlevel.checkpoint().__await__()
+    except BaseException as exc:
+        return exc
+    return None
 
 
 class _Hold:

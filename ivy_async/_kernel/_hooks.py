@@ -78,8 +78,11 @@ def end_calls(activation: Activation, condition: EndCondition, frame: bool) -> l
     if program is not None:
         calls.append(HookCall("stop", program.stop, (condition,)))
     if activation.on_end is not None:
-        calls.append(HookCall(f"end({condition.name})", activation.on_end, (condition,)))
+        calls.append(HookCall(_END_LABELS[condition], activation.on_end, (condition,)))
     return calls
+
+
+_END_LABELS = {condition: f"end({condition.name})" for condition in EndCondition}
 
 
 def suspension_calls(activation: Activation, frames: list[Activation]) -> list[HookCall]:
@@ -145,7 +148,7 @@ class Hooks:
                 continue
             finally:
                 record.leave(held)
-            if inspect.isawaitable(result):
+            if result is not None and inspect.isawaitable(result):
                 pending.append((call, result))
         return pending
 

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 import anyio
 
 from ivy_async._arbiter import Verdict
+from ivy_async._current import inside
 from ivy_async._enums import EndCondition, InterruptedBehavior, RunState
 from ivy_async._events import (
     Ended,
@@ -71,16 +72,24 @@ logger = logging.getLogger("ivy_async")
 
 Job = Callable[..., None]
 
+# Checked by identity on the hot paths (RunState.live is a property, and hashes the member).
+_RUNNING = RunState.RUNNING
+_SUSPENDED = RunState.SUSPENDED
+_QUEUED = RunState.QUEUED
+
 
 class Lifecycle:
     """Decides what happens to runs, and runs the jobs that follow (see the module docstring)."""
 
-    __slots__ = ("_kernel", "_reactor_idle", "failures", "jobs", "propagate_failures")
+    __slots__ = ("_here", "_kernel", "_reactor_idle", "failures", "jobs", "propagate_failures")
 
     def __init__(self, kernel: Kernel, propagate: bool) -> None:
         self._kernel = kernel
         self.jobs: deque[tuple[Job, tuple[Any, ...]]] = deque()
         self._reactor_idle: Event | None = None
+        # Set while a body's task, its code and hooks over, drains the jobs its end queued
+        # (`_body_task`): the reactor need not be woken for them.
+        self._here = False
         self.propagate_failures = propagate
         """Keep command failures (``failures``) for the next host call to raise."""
         self.failures: list[BaseException] = []
@@ -91,6 +100,8 @@ class Lifecycle:
         """Queue ``job(*args)`` for the reactor; it is owed work until it has run."""
         self.jobs.append((job, args))
         self._kernel.ledger.owe()  # paid when the job has run (drain_jobs)
+        if self._here:
+            return  # drained where it was queued, right after (see _body_task)
         idle = self._reactor_idle
         if idle is not None:
             self._reactor_idle = None
@@ -126,15 +137,15 @@ class Lifecycle:
 
     # -- decisions -------------------------------------------------------------------------------
 
-    def admit(self, run: Run) -> None:
-        """Decide a newly scheduled ``run``: rejected, queued, or granted (displacing holders)."""
+    def admit(self, run: Run, now: float) -> None:
+        """Decide a newly scheduled ``run`` (at ``now``): rejected, queued, or granted
+        (displacing holders)."""
         kernel = self._kernel
         events = kernel.events
-        sched = kernel.sched
         if kernel.closing:
             run.state = RunState.REJECTED
             if events:
-                events.emit(Rejected(sched.time, run, by=None))
+                events.emit(Rejected(now, run, by=None))
             self.finalize(run)
             return
         verdict, holders = kernel.arbiter.decide(run)
@@ -142,7 +153,7 @@ class Lifecycle:
             run.state = RunState.REJECTED
             run.blocked_by = max(holders, key=lambda h: h._priority)
             if events:
-                events.emit(Rejected(sched.time, run, by=run.blocked_by))
+                events.emit(Rejected(now, run, by=run.blocked_by))
             self.finalize(run)
             return
         kernel.live[run.command] = run
@@ -150,14 +161,14 @@ class Lifecycle:
             run.blocked_by = max(holders, key=lambda h: h._priority)
             kernel.arbiter.enqueue(run)
             if events:
-                events.emit(Queued(sched.time, run, behind=run.blocked_by))
+                events.emit(Queued(now, run, behind=run.blocked_by))
             return
         for holder in holders:
             if holder.command.interrupted is InterruptedBehavior.SUSPEND:
-                self.suspend(holder, by=run)
+                self.suspend(holder, by=run, now=now)
             else:
-                self.end(holder, RunState.INTERRUPTED, EndCondition.INTERRUPTED, by=run)
-        self.grant(run)
+                self.end(holder, RunState.INTERRUPTED, EndCondition.INTERRUPTED, by=run, now=now)
+        self.grant(run, now)
         self.serve_freed()
 
     def serve_freed(self) -> None:
@@ -171,12 +182,12 @@ class Lifecycle:
         for run in kernel.arbiter.serve(freed):
             self.grant(run)
 
-    def grant(self, run: Run) -> None:
+    def grant(self, run: Run, now: float | None = None) -> None:
         """``run`` gets its requirements: it begins or resumes once its predecessors stopped."""
         kernel = self._kernel
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
-        run._rec.since = kernel.sched.time
+        run._rec.since = now = kernel.sched.time if now is None else now
         run._rec.epoch += 1
         run.blocked_by = None
         epoch = run._rec.epoch
@@ -187,7 +198,7 @@ class Lifecycle:
                 pred._rec.drain_waiters = []
             pred._rec.drain_waiters.append((run, epoch))
         if resuming and run._rec.begun and kernel.events:
-            kernel.events.emit(Resumed(kernel.sched.time, run))
+            kernel.events.emit(Resumed(now, run))
         if not preds:
             self.enqueue(self.go, run, epoch)
 
@@ -205,17 +216,17 @@ class Lifecycle:
             kernel.timers.cancel(run._rec.timer)
             run._rec.timer = None
 
-    def suspend(self, run: Run, by: Run | None) -> None:
+    def suspend(self, run: Run, by: Run | None, now: float | None = None) -> None:
         """Decide that ``run`` is suspended; its suspension hooks follow as a job."""
         kernel = self._kernel
         run.state = RunState.SUSPENDED
-        run._rec.since = kernel.sched.time
+        run._rec.since = now = kernel.sched.time if now is None else now
         run._rec.epoch += 1
         run._rec.paused = True
         kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
         kernel.arbiter.enqueue(run)
         if kernel.events:
-            kernel.events.emit(Suspended(kernel.sched.time, run, by=by))
+            kernel.events.emit(Suspended(now, run, by=by))
         if not run._rec.begun:
             return
         self.drain(run)
@@ -257,14 +268,16 @@ class Lifecycle:
         condition: EndCondition | None,
         by: Run | None = None,
         from_task: bool = False,
+        now: float | None = None,
     ) -> None:
-        """Decide that ``run`` ends; its hooks follow (in its task, or as a job)."""
+        """Decide that ``run`` ends (at ``now``, the scheduler's time if not given); its hooks
+        follow (in its task, or as a job)."""
         kernel = self._kernel
         prev = run.state
-        if not prev.live:
-            return
+        if prev is not _RUNNING and prev is not _SUSPENDED and prev is not _QUEUED:
+            return  # over already
         run.state = state
-        run._rec.since = kernel.sched.time
+        run._rec.since = now = kernel.sched.time if now is None else now
         run._rec.epoch += 1
         run._rec.end_condition = condition
         if kernel.live.get(run.command) is run:
@@ -275,7 +288,7 @@ class Lifecycle:
             kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
         run._rec.paused = False
         if kernel.events:
-            event = Ended(kernel.sched.time, run, state=state, condition=condition, by=by)
+            event = Ended(now, run, state=state, condition=condition, by=by)
             kernel.events.emit(event)
         if not run._rec.begun:
             if not run._rec.task_spawned:
@@ -291,10 +304,10 @@ class Lifecycle:
         for strand in run._rec.strands:
             if strand.resume_event is not None:
                 strand.resume_event.set()
-            if not from_task:
+            if strand.own_task and not from_task:
                 strand.cancel_task()  # a group's child strand: its own task ends at once
         if not from_task and run._rec.scope is not None:
-            run._rec.scope.cancel()
+            kernel.cancel_scope(run._rec.scope)
 
     def fail(self, run: Run, exc: BaseException, from_task: bool = True) -> None:
         """``run``'s code raised ``exc``: it fails (reported; only reported if already ended)."""
@@ -380,17 +393,21 @@ class Lifecycle:
     # -- stopping --------------------------------------------------------------------------------
 
     def stopped(self, run: Run, terminal: bool) -> None:
-        """``run`` has stopped executing: release the handover to whoever waits for it."""
-        if run._rec.draining:
-            run._rec.draining = False
-            self._kernel.ledger.pay()  # owed since it began to drain (drain)
+        """``run`` has stopped executing: release the handover to whoever waits for it.
+
+        The newcomers' starts are queued before the stopped run's debt is paid, so the count
+        does not touch zero in between (a waiter woken for that would only wait again)."""
+        rec = run._rec
         self._kernel.arbiter.stopped(run)
-        waiters, run._rec.drain_waiters = run._rec.drain_waiters, None
+        waiters, rec.drain_waiters = rec.drain_waiters, None
         for waiter, epoch in waiters or ():
             if waiter._rec.epoch == epoch:
                 waiter._rec.pending_preds -= 1
                 if waiter._rec.pending_preds == 0:
                     self.enqueue(self.go, waiter, epoch)
+        if rec.draining:
+            rec.draining = False
+            self._kernel.ledger.pay()  # owed since it began to drain (drain)
         if terminal:
             self.finalize(run)
 
@@ -461,11 +478,12 @@ class Lifecycle:
     async def _body_task(self, run: Run, strand: Strand) -> None:
         """A coroutine body's task: its start segment, its slices, then its end hooks."""
         kernel = self._kernel
-        if not run.state.live:  # ended before its task ever ran: no hooks at all
+        state = run.state
+        if state is not _RUNNING and state is not _SUSPENDED:  # ended before its task ran
             kernel.ledger.pay_slice(strand)
-            self.finalize(run)
+            self.finalize(run)  # no hooks at all
             return
-        if run.state is RunState.SUSPENDED:  # suspended before its task ran: begin when resumed
+        if state is _SUSPENDED:  # suspended before its task ran: begin when resumed
             kernel.ledger.pay_slice(strand)
             run._rec.strands.remove(strand)
             run._rec.task_spawned = False
@@ -476,29 +494,53 @@ class Lifecycle:
         assert activation.body is not None
         outer: BaseException | None = None
         try:
-            with anyio.CancelScope() as scope:
+            with kernel.new_scope() as scope:
                 run._rec.scope = scope
                 await drive(strand, activation.body(kernel.make_context(run, strand)))
         except kernel.cancelled_exc as exc:  # cancelled from outside the scheduler
             outer = exc
-            if run.state.live:
-                self.end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
+            self.end(run, RunState.INTERRUPTED, EndCondition.INTERRUPTED, from_task=True)
         except BaseException as exc:
             kernel.fatal.raised(run, exc)
         else:
-            if run.state.live:
-                self.end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
+            self.end(run, RunState.FINISHED, EndCondition.NATURALLY, from_task=True)
         kernel.ledger.pay_slice(strand)  # (the driver has paid it on every exit)
+        await self._end_hooks(run)
+        if outer is not None or kernel.fatal.exc is not None:
+            # Cancelled from outside, or the program is stopping: the reactor (or the
+            # shutdown) takes what follows, in its own time.
+            self.stopped(run, terminal=True)
+            self.serve_freed()
+            if outer is not None:
+                raise outer
+            return
+        # The run's code and hooks are over: this task is as free of command code as the
+        # reactor, so it runs what the end queued (the newcomer's start, most often) itself,
+        # in order, with no hop to the reactor task.
+        inside.set(None)
+        self._here = True
+        try:
+            self.stopped(run, terminal=True)
+            self.serve_freed()
+            self.drain_jobs()
+        finally:
+            self._here = False
+
+    async def _end_hooks(self, run: Run) -> None:
+        """A body's end hooks, in its own task once its code has left, shielded from
+        cancellation while they await (a sync hook awaits nothing: no scope for it)."""
+        hooks = self._kernel.hooks
+        tail = run._rec.hook_tail
+        if tail is None:
+            pending = hooks.call(run, self.terminal_calls(run))
+            if not pending:
+                return
+            with anyio.CancelScope(shield=True):
+                await hooks.await_all(run, pending)
+            return
         with anyio.CancelScope(shield=True):
-            tail = run._rec.hook_tail
-            if tail is not None:  # a suspension or resume hook still running goes first
-                await tail.wait()
-            hooks = kernel.hooks
+            await tail.wait()  # a suspension or resume hook still running goes first
             await hooks.await_all(run, hooks.call(run, self.terminal_calls(run)))
-        self.stopped(run, terminal=True)
-        self.serve_freed()
-        if outer is not None:
-            raise outer
 
     def _resume(self, run: Run, epoch: int) -> None:
         """Resume a suspended run: its resume hooks, then its strands and program go on."""

@@ -163,7 +163,9 @@ class Run:
         "state",
     )
 
-    def __init__(self, command: Command, kernel: Kernel, scheduled_at: str) -> None:
+    def __init__(
+        self, command: Command, kernel: Kernel, scheduled_at: str, since: float | None = None
+    ) -> None:
         self.command = command
         """The command this run executes."""
         self.state = RunState.QUEUED
@@ -176,7 +178,7 @@ class Run:
         self._requires: frozenset[Hashable] = command.requires
         self._priority = command.priority
         self._scheduled_at = scheduled_at
-        self._rec = RunRecord(since=kernel.sched.time)
+        self._rec = RunRecord(since=kernel.sched.time if since is None else since)
         """The kernel's own record of this run (only the kernel reads and writes it)."""
 
     @property

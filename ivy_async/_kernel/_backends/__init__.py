@@ -89,6 +89,17 @@ class Backend(ABC):
         """The event loop's cancellation exception (what a cancelled body receives)."""
         return anyio.get_cancelled_exc_class()
 
+    def cancel_scope_class(self) -> Callable[..., anyio.CancelScope]:
+        """What makes a cancel scope on this event loop (called inside it, once per scheduler):
+        anyio's concrete class, so a run's scope skips the dispatch on the running library."""
+        return type(anyio.CancelScope())
+
+    def cancel(self, scope: anyio.CancelScope) -> None:
+        """Cancel a run's own ``scope`` (its state already says it ended). The driver
+        delivers it to a body that the end wakes before the cancellation arrives (see
+        `ivy_async._kernel._driver`)."""
+        scope.cancel()
+
     def event(self) -> Event:
         """A new one-shot event for the scheduler's own waits (the quiet waiters, the
         reactor's idle wait, a suspended strand's resumption): here an ``anyio.Event``."""

@@ -182,6 +182,10 @@ class AsyncioGate(TickGate):
                     future.set_result(None)
 
 
+def _cancel(scope: anyio.CancelScope) -> None:
+    scope.cancel()
+
+
 class AsyncioTimers(Timers):
     """Timers on asyncio: a sleeper awaits a plain future of its own."""
 
@@ -264,6 +268,14 @@ class AsyncioBackend(Backend):
 
     def cancelled_exc(self) -> type[BaseException]:
         return asyncio.CancelledError
+
+    def cancel(self, scope: anyio.CancelScope) -> None:
+        """From a callback of the loop's own, not from the task that decided: anyio's
+        ``cancel()`` formats the calling task's repr into its reason (a tenth of a
+        handover), and a callback has no current task. The cancellation lands at the start
+        of the loop's next round, before any wake-up queued after the decision; a body that
+        a wake-up queued earlier reaches first waits for it (`ivy_async._kernel._driver`)."""
+        asyncio.get_running_loop().call_soon(_cancel, scope)
 
     async def join(self, tasks: set[Any]) -> None:
         if tasks:

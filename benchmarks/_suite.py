@@ -23,7 +23,7 @@ import ivy_async
 
 from . import _ivy
 from .peers import commands2_peer
-from .peers.floor import floor_tick_us, trio_floor_tick_us
+from .peers.floor import asyncio_handover_floor_us, floor_tick_us, trio_floor_tick_us
 
 __all__ = ["GROUPS", "Config", "Row", "run_suite", "select_groups"]
 
@@ -422,6 +422,72 @@ def _handover(s: _Setup) -> Iterator[Row]:
                 ),
                 samples={"first line": [r.to_first_line_us for r in results], "commands2": peer},
             )
+    yield from _handover_floor(s)
+    yield from _handover_calls(s)
+
+
+HANDOVER_CALL_LIMIT = 120
+"""Python calls per handover, ``schedule()`` to the newcomer's first line (the target)."""
+
+
+def _handover_floor(s: _Setup) -> Iterator[Row]:
+    """The coroutine handover beside the bare-asyncio floor of one (cancel a task parked on
+    the tick's future, its ``finally`` starts the newcomer's task, whose first line ends it:
+    `asyncio_handover_floor_us`), measured in turn round by round."""
+    if "asyncio" not in s.backends:
+        return
+    cfg = s.cfg
+    results: list[_ivy.HandoverResult] = []
+
+    def ivy() -> float:
+        result = _ivy.run_on("asyncio", _ivy.handover, cfg.handover_samples)
+        results.append(result)
+        return result.to_first_line_us
+
+    def floor() -> float:
+        return asyncio.run(asyncio_handover_floor_us(cfg.handover_samples))
+
+    row = _pair(
+        "handover",
+        "coroutine → coroutine, against the bare-asyncio handover floor",
+        "asyncio",
+        cfg.rounds,
+        ivy,
+        "asyncio handover floor",
+        floor,
+        unit="µs",
+        target="≤ 3× the floor, 0 extra ticks",
+        limit=3.0,
+    )
+    ticks = max(r.max_ticks for r in results)
+    if ticks and row.limit is not None:
+        row.limit = 0.0  # any extra tick misses the target whatever the ratio
+    row.note = f"extra ticks: {ticks}"
+    yield row
+
+
+def _handover_calls(s: _Setup) -> Iterator[Row]:
+    """Python calls per handover, counted with ``sys.setprofile`` (deterministic: one count
+    is the figure), for both kinds of command and both ways of being displaced."""
+    for backend in [b for b in s.backends if b in ("asyncio", "trio")]:
+        for kind in ("coroutine", "built"):
+            for interrupted in ("suspend", "end"):
+                count = _ivy.run_on(backend, _ivy.handover_calls, kind, interrupted)
+                yield Row(
+                    group="handover",
+                    name=f"Python calls: {kind} → {kind}, victim {interrupted.upper()}",
+                    backend=backend,
+                    value=float(count.calls),
+                    unit="calls",
+                    target=f"≤ {HANDOVER_CALL_LIMIT} calls",
+                    limit=float(HANDOVER_CALL_LIMIT),
+                    limit_of="value",
+                    note=(
+                        f"ivy_async's own: {count.ivy_calls} calls in {count.modules} modules "
+                        f"(the kernel one; {count.files} files), {count.switches} module "
+                        f"switches; extra ticks: {count.extra_ticks}"
+                    ),
+                )
 
 
 # The memory rows: (kind for memory_per_parked_run, name, limit in KiB).

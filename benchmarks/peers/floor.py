@@ -90,12 +90,14 @@ async def floor_tick_us(n: int, ticks: int, rounds: int) -> float:
 async def asyncio_handover_floor_us(samples: int) -> float:
     """Median microseconds of the bare-asyncio floor of a coroutine handover.
 
-    A task is parked on the tick's shared future; it is cancelled, its ``finally`` runs (the
-    end hook) and starts the newcomer's task, whose first line is the end of the sample:
-    exactly what ivy_async's coroutine handover must do at least, with no scheduler at all.
+    A task is parked on the tick's future; it is cancelled, its ``finally`` runs (the end
+    hook) and starts the newcomer's task, whose first line ends the sample: exactly what
+    ivy_async's coroutine handover must do at least, with no scheduler at all. Each sample has
+    a tick future of its own (cancelling a task cancels the future it awaits), and the
+    newcomers then wait on one that is never cancelled.
     """
     loop = asyncio.get_running_loop()
-    tick: asyncio.Future[None] = loop.create_future()
+    parked: asyncio.Future[None] = loop.create_future()
     marks: list[int] = [0]
     first: list[asyncio.Future[None]] = [loop.create_future()]
     tasks: list[asyncio.Task[None]] = []
@@ -103,28 +105,25 @@ async def asyncio_handover_floor_us(samples: int) -> float:
     async def newcomer() -> None:
         marks[0] = clock_ns()  # its first line
         first[0].set_result(None)
-        await tick
+        await parked
 
-    async def victim() -> None:
+    async def victim(tick: asyncio.Future[None]) -> None:
         try:
-            while True:
-                await tick
+            await tick
         finally:
             tasks.append(loop.create_task(newcomer()))  # the end hook has run: hand over
 
     times: list[float] = []
-    for i in range(samples + _WARMUP_TICKS):
-        task = loop.create_task(victim())
-        await asyncio.sleep(0)  # parked on the tick's future
-        first[0] = loop.create_future()
-        with gc_paused():
+    with gc_paused():
+        for i in range(samples + _WARMUP_TICKS):
+            task = loop.create_task(victim(loop.create_future()))
+            await asyncio.sleep(0)  # parked on its tick's future
+            first[0] = loop.create_future()
             start = clock_ns()
             task.cancel()
             await first[0]
-            elapsed = marks[0] - start
-        if i >= _WARMUP_TICKS:
-            times.append(elapsed / 1000.0)
-        tasks.append(task)
+            if i >= _WARMUP_TICKS:
+                times.append((marks[0] - start) / 1000.0)
     for task in tasks:
         task.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)

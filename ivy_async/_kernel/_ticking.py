@@ -246,8 +246,8 @@ class Ticker:
             finally:
                 if watch is not None:
                     watch.who = watch.what = None
-                    if not timed:
-                        watch.flush()  # what the stall watchdog reported of this step
+                    if not timed and watch._pending:
+                        watch.flush()  # the stall watchdog reported this step while it ran
                 if timed:
                     elapsed = perf_counter() - started
                     if elapsed > self.slow_threshold:

@@ -334,7 +334,7 @@ class EventBus:
     >>> unsubscribe()                                           # doctest: +SKIP
     """
 
-    __slots__ = ("_closed", "_delivering", "_on_fatal", "_streams", "_subscribers")
+    __slots__ = ("_closed", "_on_fatal", "_streams", "_subscribers", "delivering")
 
     def __init__(self, on_fatal: Callable[[BaseException], None] | None = None) -> None:
         # Called with a KeyboardInterrupt (or other BaseException) a subscriber raised: the
@@ -344,12 +344,9 @@ class EventBus:
         self._subscribers: list[tuple[Subscriber, tuple[type[Event], ...]]] = []
         self._streams: list[EventStream] = []
         self._closed = False
-        self._delivering = 0  # > 0 while callbacks run: the scheduler refuses re-entry then
-
-    @property
-    def delivering(self) -> bool:
-        """True while subscribers' callbacks run (the scheduler refuses re-entry then)."""
-        return self._delivering > 0
+        self.delivering = 0
+        """Above 0 while subscribers' callbacks run (the scheduler refuses re-entry then);
+        read it, never set it."""
 
     def __bool__(self) -> bool:
         """True when an event would reach anyone (a subscriber, a stream or the log)."""
@@ -400,11 +397,11 @@ class EventBus:
         if level and logger.isEnabledFor(level):
             logger.log(level, "%.3f s  %s", event.time, event)
         if self._subscribers:
-            self._delivering += 1
+            self.delivering += 1
             try:
                 self._deliver(event)
             finally:
-                self._delivering -= 1
+                self.delivering -= 1
         for stream in self._streams:
             stream._offer(event)
 

@@ -59,6 +59,7 @@ class Kernel:
     __slots__ = (
         "arbiter",
         "backend",
+        "call_soon",
         "cancel_scope",
         "cancelled_exc",
         "closing",
@@ -141,6 +142,9 @@ class Kernel:
         """Ends what runs in a run's own scope (the body's task): the backend's, from the entry
         on (on asyncio, without anyio's per-cancel repr of the calling task)."""
         self.new_scope: Callable[..., anyio.CancelScope] = anyio.CancelScope
+        self.call_soon: Callable[..., object] | None = None
+        """Calls ``fn(*args)`` from the event loop's next round (the backend's; None: no such
+        thing, the reactor is woken at once)."""
         """Makes a run's cancel scope (the backend's class, without anyio's dispatch)."""
         # The parts, set right after this by `build` (each takes this object).
         self.lifecycle: Lifecycle
@@ -251,6 +255,7 @@ class Kernel:
         self.spawn = backend.spawner(tg, self.fatal.abort, self.tasks)
         self.cancel_scope = backend.cancel
         self.new_scope = backend.cancel_scope_class()
+        self.call_soon = backend.call_soon()
         self.ledger.event = backend.event
         return backend
 

@@ -105,7 +105,13 @@ class Lifecycle:
         idle = self._reactor_idle
         if idle is not None:
             self._reactor_idle = None
-            idle.set()
+            soon = self._kernel.call_soon
+            if soon is None:
+                idle.set()
+            else:
+                # Woken from the loop's next round, if the jobs are still there then: the host
+                # queued them most often, and its settle() or tick() runs them before that.
+                soon(self._wake_reactor, idle)
         elif self._kernel.closing:
             self._kernel.ledger.nudge()  # the shutdown drains the jobs itself
 
@@ -126,6 +132,12 @@ class Lifecycle:
                 kernel.fatal.abort(exc)
             finally:
                 kernel.ledger.pay()
+
+    def _wake_reactor(self, idle: Event) -> None:
+        if self.jobs:
+            idle.set()
+        elif self._reactor_idle is None:
+            self._reactor_idle = idle  # run meanwhile: the reactor sleeps on
 
     async def reactor(self) -> None:
         """The reactor task: drain the jobs, then sleep until the next one."""

@@ -89,6 +89,11 @@ class Backend(ABC):
         """The event loop's cancellation exception (what a cancelled body receives)."""
         return anyio.get_cancelled_exc_class()
 
+    def call_soon(self) -> Callable[..., object] | None:
+        """How to call ``fn(*args)`` from the event loop's next round, outside any task (made
+        inside the loop, once per scheduler), or None where the loop has no such thing."""
+        return None
+
     def cancel_scope_class(self) -> Callable[..., anyio.CancelScope]:
         """What makes a cancel scope on this event loop (called inside it, once per scheduler):
         anyio's concrete class, so a run's scope skips the dispatch on the running library."""

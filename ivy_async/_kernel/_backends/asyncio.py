@@ -269,6 +269,9 @@ class AsyncioBackend(Backend):
     def cancelled_exc(self) -> type[BaseException]:
         return asyncio.CancelledError
 
+    def call_soon(self) -> Callable[..., object]:
+        return asyncio.get_running_loop().call_soon
+
     def cancel(self, scope: anyio.CancelScope) -> None:
         """From a callback of the loop's own, not from the task that decided: anyio's
         ``cancel()`` formats the calling task's repr into its reason (a tenth of a

@@ -21,8 +21,8 @@ Invariants
 - The shared future and every strand's own future complete only in `AsyncioGate.release` (or
   are cancelled): a strand that wakes normally was released.
 - A strand never parks on a done shared future: `AsyncioGate.join` (and `park`) replace a
-  cancelled one before parking on it, the first strand woken by its cancellation replaces it
-  (`AsyncioGate.collateral`), and `AsyncioGate.release` replaces a resolved one.
+  cancelled one before parking on it, so does the first strand its cancellation wakes
+  collaterally (`AsyncioGate.collateral`), and `AsyncioGate.release` replaces a resolved one.
 """
 
 from __future__ import annotations
@@ -147,9 +147,11 @@ class AsyncioGate(TickGate):
         """
         if not (isinstance(exc, asyncio.CancelledError) and future.cancelled()):
             return False
+        if _task_cancelling():
+            return False  # its own (the next strand to park renews the future: `join`)
         if self._future is future:
-            self._renew(future)  # whoever wakes first, the cancelled task or another
-        return not _task_cancelling()
+            self._renew(future)
+        return True
 
     def _renew(self, cancelled: asyncio.Future[None]) -> asyncio.Future[None]:
         """The shared future was cancelled (a task parked on it was): a fresh one for the

@@ -91,7 +91,9 @@ class Backend(ABC):
 
     def call_soon(self) -> Callable[..., object] | None:
         """How to call ``fn(*args)`` from the event loop's next round, outside any task (made
-        inside the loop, once per scheduler), or None where the loop has no such thing."""
+        inside the loop, once per scheduler), or None where the loop has no cheap one (trio's
+        ``run_sync_soon`` goes through its thread-safe queue and a wake-up write: dearer than
+        the task switch it would save)."""
         return None
 
     def cancel_scope_class(self) -> Callable[..., anyio.CancelScope]:

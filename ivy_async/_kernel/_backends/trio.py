@@ -97,9 +97,6 @@ class TrioBackend(Backend):
     def cancelled_exc(self) -> type[BaseException]:
         return trio.Cancelled
 
-    def call_soon(self) -> Callable[..., object]:
-        return trio.lowlevel.current_trio_token().run_sync_soon
-
     def guard_sigint(self) -> Callable[[], None] | None:
         # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
         # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).

@@ -124,6 +124,7 @@ except KeyboardInterrupt:
 IN_BOOKKEEPING = """
 import anyio
 from ivy_async import Scheduler
+from ivy_async._kernel import kernel_of
 
 
 async def main():
@@ -131,7 +132,7 @@ async def main():
         sched.schedule(ARM)
         sched.schedule(DRIVE)
         await sched.settle()
-        gate = sched._core.gate
+        gate = kernel_of(sched).gate
         reschedule = gate._wake_one
 
         def interrupted(task):

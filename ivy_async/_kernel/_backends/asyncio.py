@@ -20,8 +20,9 @@ Invariants
 ----------
 - The shared future and every strand's own future complete only in `AsyncioGate.release` (or
   are cancelled): a strand that wakes normally was released.
-- ``_future`` is never a done future while strands park: `AsyncioGate.collateral` replaces a
-  cancelled one, `AsyncioGate.release` a resolved one.
+- A strand never parks on a done shared future: `AsyncioGate.join` (and `park`) replace a
+  cancelled one before parking on it, so does the first strand its cancellation wakes
+  collaterally (`AsyncioGate.collateral`), and `AsyncioGate.release` replaces a resolved one.
 """
 
 from __future__ import annotations
@@ -34,12 +35,13 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ivy_async._backends import Backend, Spawn
-from ivy_async._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
+from ivy_async._kernel._backends import Backend, Spawn
+from ivy_async._kernel._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
-    from ivy_async._core import Core
-    from ivy_async._driver import Strand
+    import anyio.abc
+
+    from ivy_async._kernel._driver import Strand
 
 __all__ = ["AsyncioBackend", "AsyncioGate", "AsyncioTimers", "FutureEvent", "backend"]
 
@@ -76,6 +78,8 @@ class AsyncioGate(TickGate):
         gen = self._enter(strand)
         try:
             future = self._future
+            if future.cancelled():
+                future = self._renew(future)
             while strand.park_gen == gen:
                 try:
                     yield from future
@@ -97,6 +101,8 @@ class AsyncioGate(TickGate):
         strand.park_gen = gen
         self._parked.append(strand)
         future = self._future
+        if future.cancelled():  # a parked task was cancelled since: never park on that one
+            future = self._renew(future)
         future._asyncio_future_blocking = True
         return future
 
@@ -142,10 +148,16 @@ class AsyncioGate(TickGate):
         if not (isinstance(exc, asyncio.CancelledError) and future.cancelled()):
             return False
         if _task_cancelling():
-            return False
+            return False  # its own (the next strand to park renews the future: `join`)
         if self._future is future:
-            self._future = future.get_loop().create_future()
+            self._renew(future)
         return True
+
+    def _renew(self, cancelled: asyncio.Future[None]) -> asyncio.Future[None]:
+        """The shared future was cancelled (a task parked on it was): a fresh one for the
+        strands that park from now on (those on the old one are awake already)."""
+        self._future = future = cancelled.get_loop().create_future()
+        return future
 
     def own_future(self) -> asyncio.Future[None]:
         """A future of its own for a strand woken collaterally, till the release.
@@ -170,6 +182,10 @@ class AsyncioGate(TickGate):
             for future in own:
                 if not future.done():
                     future.set_result(None)
+
+
+def _cancel(scope: anyio.CancelScope) -> None:
+    scope.cancel()
 
 
 class AsyncioTimers(Timers):
@@ -216,16 +232,19 @@ class AsyncioBackend(Backend):
 
     name = "asyncio"
 
-    def spawner(self, core: Core) -> Spawn:
-        """A body's task straight on the loop, without anyio's task handle (its own cancel
+    def spawner(
+        self,
+        task_group: anyio.abc.TaskGroup,
+        abort: Callable[[BaseException], None],
+        tasks: set[Any],
+    ) -> Spawn:
+        """A run's task straight on the loop, without anyio's task handle (its own cancel
         scope, event, wrapper coroutine and done callback: half a coroutine run's memory, a
-        sixth of a handover). The run's own cancel scope is what cancels it, as before: the
-        task group's scope never reached into a run's task but through it. The task is kept
-        in ``core.tasks`` until it is done; the shutdown ends every run, then `join` waits for
-        the tasks still ending, so none outlives the scheduler."""
+        sixth of a handover). The run's own cancel scope (a group child's own scope) is what
+        cancels it, as before: the task group's scope never reached into a run's task but
+        through it. The task is kept in ``tasks`` until it is done; the shutdown ends every
+        run, then `join` waits for the tasks still ending, so none outlives the scheduler."""
         create_task = asyncio.get_running_loop().create_task
-        tasks = core.tasks
-        abort = core.fatal.abort
 
         def done(task: asyncio.Task[None]) -> None:
             tasks.discard(task)
@@ -249,8 +268,21 @@ class AsyncioBackend(Backend):
     def event(self) -> FutureEvent:
         return FutureEvent(asyncio.get_running_loop().create_future())
 
-    async def join(self, core: Core) -> None:
-        tasks = core.tasks
+    def cancelled_exc(self) -> type[BaseException]:
+        return asyncio.CancelledError
+
+    def call_soon(self) -> Callable[..., object]:
+        return asyncio.get_running_loop().call_soon
+
+    def cancel(self, scope: anyio.CancelScope) -> None:
+        """From a callback of the loop's own, not from the task that decided: anyio's
+        ``cancel()`` formats the calling task's repr into its reason (a tenth of a
+        handover), and a callback has no current task. The cancellation lands at the start
+        of the loop's next round, before any wake-up queued after the decision; a body that
+        a wake-up queued earlier reaches first waits for it (`ivy_async._kernel._driver`)."""
+        asyncio.get_running_loop().call_soon(_cancel, scope)
+
+    async def join(self, tasks: set[Any]) -> None:
         if tasks:
             with anyio.CancelScope(shield=True):
                 await asyncio.wait(list(tasks))

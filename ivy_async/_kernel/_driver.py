@@ -22,7 +22,8 @@ Invariants
 - While the run is suspended, nothing is sent or thrown into the body.
 - The wait for resumption is shielded (trio's cancel-scope stack demands the body's own scopes be
   left alone); ending a suspended run wakes the wait, and the driver delivers the cancellation to
-  the body itself with a checkpoint of its own.
+  the body itself with a checkpoint of its own (sending it first if the backend's is still on
+  its way).
 """
 
 from __future__ import annotations
@@ -35,18 +36,20 @@ from typing import TYPE_CHECKING, Any
 import anyio
 import anyio.lowlevel
 
-from ._current import Inside, inside
-from ._enums import RunState
+from ivy_async._current import Inside, inside
+from ivy_async._enums import RunState
+
 from ._park import RELEASED, TICK
 
 if TYPE_CHECKING:
     from ._ledger import Event
     from ._run import Run
-    from ._scheduler import Scheduler
 
 __all__ = ["Strand", "drive"]
 
-_RUNNING = RunState.RUNNING  # checked first, by identity: RunState.live is a (slow) property
+# Checked by identity: RunState.live is a (slow) property. A strand's run is never QUEUED.
+_RUNNING = RunState.RUNNING
+_SUSPENDED = RunState.SUSPENDED
 
 
 class Strand:
@@ -80,6 +83,9 @@ class Strand:
         self.task: Any = None  # trio: the strand's task, for the gate (see _backends.trio)
         self.gate_abort: Any = None  # trio: its abort function at the gate
 
+    own_task = False
+    """A strand with a task of its own, not its run's (a group's child): see `cancel_task`."""
+
     def cancel_task(self) -> None:
         """The run ended: end this strand's own task at once, if it is not the run's (a
         group's child); the run's own task is ended through the run's scope."""
@@ -91,16 +97,16 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     run = strand.run
     rec = run._rec  # the scheduler's record of the run
     inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
-    sched: Scheduler = run._sched
-    gate = sched._core.gate
+    kernel = run._kernel
+    gate = kernel.gate
     fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
     join, rejoin = fast if fast is not None else (None, None)
-    slow = sched._slow_threshold
+    slow = kernel.slow_threshold
     # Slices are timed only where a slow one is reported: the periodic loop's overrun report
     # names the slowest (a tick by hand reports no overrun). The stall watchdog needs the start.
-    timed = sched._period is not None
-    watch = sched._watch  # the stall watchdog reads what the loop executes from this record
-    ledger = sched._ledger
+    timed = kernel.period is not None
+    watch = kernel.watch  # the stall watchdog reads what the loop executes from this record
+    ledger = kernel.ledger
     clock = perf_counter
     send: Any = None
     error: BaseException | None = None
@@ -121,19 +127,19 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # The slice is over however it ended.
             if watch is not None:
                 watch.who = None
-                if not timed and watch._pending:
+                if not timed and watch._pending:  # (a read, not a call per slice)
                     watch.flush()  # the stall watchdog reported this slice while it ran
             strand.executing = False
             rec.executing -= 1
             if timed:
                 elapsed = clock() - started
                 if elapsed > slow:
-                    sched._note_slow_slice(run, elapsed)
+                    kernel.ticker.note_slow_slice(run, elapsed)
             if strand.counted:
                 ledger.pay_slice(strand)
             if rec.suspend_when_quiet and not rec.executing:
                 rec.suspend_when_quiet = False
-                sched._run_quiet(run)
+                kernel.lifecycle.run_quiet(run)
         send = None
         error = None
         if yielded is TICK and join is not None:
@@ -163,7 +169,8 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
                 error = exc
         if rec.paused:  # woken while suspended: hold the result, execute nothing
             send, error = yield from _hold(strand, send, error)
-        if run.state is not _RUNNING and not run.state.live:
+        state = run.state
+        if state is not _RUNNING and state is not _SUSPENDED:  # ended while it waited
             error = yield from _ended(strand, error)
 
 
@@ -176,7 +183,7 @@ def _hold(
     tick) or ends; return the result to hand the body then."""
     run = strand.run
     rec = run._rec
-    ledger = run._sched._ledger
+    ledger = run._kernel.ledger
     while rec.paused:
         ledger.pay_slice(strand)
         strand.resume_event = event = ledger.event()
@@ -186,10 +193,7 @@ def _hold(
         if not run.state.live:
             # Ended while suspended: the task's scope is cancelled; deliver that to the body.
             if error is None:
-                try:
-                    yield from anyio.lowlevel.checkpoint().__await__()
-                except BaseException as exc:
-                    error = exc
+                error = yield from _cancellation(strand)
             break
         # Resumed: continue where it stopped, at the next tick. The scheduler counted the
         # resumption; it is accounted for once this strand is parked at the gate again (and
@@ -224,11 +228,33 @@ def _ended(
         # Ended while its wake-up was already on its way (released by this tick before another
         # slice cancelled it, or a foreign await that completed): the body must not run another
         # slice. Its task's scope is cancelled; deliver that instead.
-        try:
-            yield from anyio.lowlevel.checkpoint().__await__()
-        except BaseException as exc:
-            error = exc
+        error = yield from _cancellation(strand)
+    else:
+        _sent(strand)  # what the body gets now must meet the run's own cancellation
     return error
+
+
+def _sent(strand: Strand) -> None:
+    """Make sure the cancellation of ``strand``'s ended run has been sent before the body gets
+    anything: the backend may send it a moment after the decision (asyncio's comes from a
+    callback of the loop, `Backend.cancel`), and a body woken before that must meet it now,
+    not run another slice (nor take a cancellation of its own scope for the last word)."""
+    scope = strand.run._rec.scope
+    if scope is not None and not scope.cancel_called:
+        scope.cancel()  # the backend's own, still on its way, then does nothing
+
+
+@types.coroutine
+def _cancellation(strand: Strand) -> Generator[Any, Any, BaseException | None]:
+    """The cancellation of ``strand``'s ended run, taken at a checkpoint of the driver's own:
+    what to throw into the body, or ``None`` when the body's own shielded scope keeps it out
+    (the body then goes on, as it asked)."""
+    _sent(strand)
+    try:
+        yield from anyio.lowlevel.checkpoint().__await__()
+    except BaseException as exc:
+        return exc
+    return None
 
 
 class _Hold:
@@ -260,7 +286,7 @@ def _next_tick(strand: Strand) -> Generator[Any, Any, bool]:
     must reach the strand before the tick, the run's end or another resumption, wakes it
     through `_Hold`; a cancellation from anywhere else is delivered after the tick.
     """
-    gate = strand.run._sched._core.gate
+    gate = strand.run._kernel.gate
     released = False
     with anyio.CancelScope(shield=True) as hold:  # swallows its own cancellation: the hold's
         strand.resume_event = _Hold(hold)

@@ -37,8 +37,8 @@ from ._context import run_inline
 from ._enums import GroupKind
 from ._errors import CompositionError, IvyTypeError, IvyValueError
 from ._events import requirement_label
-from ._requirements import Requirements, union_of
 from ._kernel import kernel_of_run
+from ._requirements import Requirements, union_of
 from ._steps import Choose, GroupProgram, SequenceProgram, is_step
 from ._validate import callable_name
 

@@ -70,7 +70,7 @@ class VirtualClock:
     15.5
     """
 
-    __slots__ = ("_float", "_num", "_scale", "_step")
+    __slots__ = ("_float", "_gate", "_num", "_scale", "_step")
 
     def __init__(self, start: float = 0.0) -> None:
         if not math.isfinite(start):
@@ -80,6 +80,9 @@ class VirtualClock:
         self._num, self._scale = exact_seconds(start)
         self._step = 0
         self._float = float(start)
+        # While set, a sleeper waits for it before moving time: testing.advance() stops a periodic
+        # loop right after its last tick, with the clock still at that tick.
+        self._gate: anyio.Event | None = None
 
     def now(self) -> float:
         return self._float
@@ -95,6 +98,9 @@ class VirtualClock:
         self._set(self._num + step)
 
     async def sleep_until(self, deadline: float) -> None:
+        gate = self._gate
+        if gate is not None:
+            await gate.wait()
         if deadline > self._float:
             if not math.isfinite(deadline):
                 raise ValueError(f"VirtualClock.sleep_until: {deadline!r} is never")

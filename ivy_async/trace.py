@@ -45,6 +45,7 @@ from ._chrome import REQUIREMENTS_PID as REQUIREMENTS_PID
 from ._chrome import SCHEDULER_PID as SCHEDULER_PID
 from ._chrome import TICKS_TID, TraceEvent, TraceLog
 from ._enums import RunState
+from ._errors import IvyTypeError, SchedulerNotRunningError
 from ._events import (
     Ended,
     Event,
@@ -62,13 +63,31 @@ from ._events import (
     requirement_label,
 )
 from ._protocols import ClosedOnExit
+from ._scheduler import Scheduler
 
 if TYPE_CHECKING:
     from ._command import Activation
     from ._run import Run
-    from ._scheduler import Scheduler
+    from .sync import SyncScheduler
 
 __all__ = ("Timeline", "TraceRecorder", "render_timeline")
+
+
+def _async_scheduler(scheduler: object) -> Scheduler:
+    """The async scheduler to record: the one given, or the one inside a SyncScheduler."""
+    if isinstance(scheduler, Scheduler):
+        return scheduler
+    inner = getattr(scheduler, "scheduler", None)  # a SyncScheduler, without importing sync
+    if isinstance(inner, Scheduler):
+        if getattr(scheduler, "closed", False):
+            raise SchedulerNotRunningError(
+                f"TraceRecorder: {scheduler!r} is closed; make the recorder while it is open"
+            )
+        return inner
+    raise IvyTypeError(
+        f"TraceRecorder: expected a Scheduler or a SyncScheduler, got {scheduler!r} "
+        f"({type(scheduler).__name__})"
+    )
 
 
 class _RunTrack:
@@ -95,10 +114,18 @@ class TraceRecorder(ClosedOnExit):
     [`save`][ivy_async.trace.TraceRecorder.save] may be called at any time, and show the runs still
     live as bars that end "now" (with ``"open": true`` in their ``args``).
 
+    ``scheduler`` is a [`Scheduler`][ivy_async.Scheduler] or an open
+    [`SyncScheduler`][ivy_async.sync.SyncScheduler] (the one an ``IvyRobot`` ticks):
+
+        with SyncScheduler(clock=VirtualClock()) as sched, TraceRecorder(sched) as recorder:
+            ...                                  # the robot loop ticks sched
+            recorder.save("match-trace.json")
+
     ``ticks=False`` leaves out the per-tick markers (a long match at 50 Hz has many).
     """
 
-    def __init__(self, scheduler: Scheduler, *, ticks: bool = True) -> None:
+    def __init__(self, scheduler: Scheduler | SyncScheduler, *, ticks: bool = True) -> None:
+        scheduler = _async_scheduler(scheduler)
         self._sched = scheduler
         self._ticks = ticks
         self._log = TraceLog(scheduler.time)

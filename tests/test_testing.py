@@ -3,6 +3,7 @@ anyio's plugin (both backends) and under pytest-asyncio."""
 
 from __future__ import annotations
 
+import anyio.lowlevel
 import pytest
 
 from ivy_async import (
@@ -114,11 +115,60 @@ async def test_advance_lets_a_periodic_scheduler_tick_itself() -> None:
     clock = VirtualClock()
     async with Scheduler(period=0.05, clock=clock) as sched:
         run = sched.schedule(wait(1.0))
-        ticks = await advance(sched, 1.0)
-        assert sched.time >= 1.0
-        assert ticks in (20, 21)  # at 0.05 ... 1.0, and the one at 0.0 if it had not run yet
+        assert await advance(sched, 1.0) == 20  # at 0.05 ... 1.0; the one due at 0.0 is not counted
+        assert sched.time == 1.0
         assert run.state is RunState.FINISHED
-        assert await advance(sched, 0.1, step=0.05) >= 2
+        assert await advance(sched, 0.1, step=0.05) == 2
+
+
+@pytest.mark.anyio
+async def test_advance_on_a_periodic_scheduler_stops_after_the_tick_at_the_end() -> None:
+    async with Scheduler(period=0.02, clock=VirtualClock()) as sched:
+        times: list[float] = []
+        sched.schedule(_counting(times))
+        assert await advance(sched, 1.0) == 50
+        assert sched.time == 1.0  # held after its tick at 1.0, not moved on to 1.02
+        assert times[-1] == 1.0
+        assert await advance(sched, 0.5) == 25
+        assert sched.time == 1.5
+        assert times[-1] == 1.5
+        assert len(times) == 76  # and the tick due at 0.0, which ran but is not counted
+        assert await advance(sched, 0) == 0
+        assert sched.time == 1.5
+
+
+@pytest.mark.anyio
+async def test_advance_on_a_periodic_scheduler_is_exact_on_float_grids() -> None:
+    async with Scheduler(period=1 / 60, clock=VirtualClock()) as sched:
+        assert await advance(sched, 1.0) == 60  # 60 * (1/60) in floats is not always 1.0
+        assert sched.time == 1.0
+        assert await advance(sched, 0.1 + 0.2) == 18  # 0.30000000000000004 s: still 18 ticks
+    async with Scheduler(period=0.3, clock=VirtualClock()) as sched:
+        assert await advance(sched, 0.5) == 2  # at 0.3 and 0.6: the first tick at or after 0.5
+        assert sched.time == 0.6
+
+
+@pytest.mark.anyio
+async def test_advance_lets_the_loop_go_on_at_the_next_await() -> None:
+    async with Scheduler(period=0.02, clock=VirtualClock()) as sched:
+        await advance(sched, 0.2)
+        ticks = sched.statistics().ticks.count
+        for _ in range(10):
+            await anyio.lowlevel.checkpoint()
+        assert sched.statistics().ticks.count > ticks  # the hold ended with advance()
+
+
+def test_advance_refuses_a_sync_scheduler_saying_what_to_do() -> None:
+    from ivy_async.sync import SyncScheduler
+
+    async def go(sched: object) -> int:
+        return await advance(sched, 1.0)  # type: ignore[arg-type]
+
+    told = r"^advance\(\): <SyncScheduler .* tick it yourself"
+    with SyncScheduler(clock=VirtualClock()) as sched, pytest.raises(IvyTypeError, match=told):
+        anyio.run(go, sched)
+    with pytest.raises(IvyTypeError, match=r"^advance\(\): expected a Scheduler on a Virtual"):
+        anyio.run(go, "sched")
 
 
 @pytest.mark.anyio

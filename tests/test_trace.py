@@ -298,3 +298,45 @@ async def test_an_empty_recording_still_draws(sched: Scheduler, tmp_path: Path) 
     saved = recorder.save(tmp_path / "empty.json")
     assert json.loads(saved.read_text())["traceEvents"]
     assert render_timeline(json.loads(saved.read_text()), tmp_path / "e.png").rows == ()
+
+
+# -- a SyncScheduler (an IvyRobot's) is recorded too ---------------------------------------------
+
+
+def test_a_sync_scheduler_is_recorded_and_saved(tmp_path: Path) -> None:
+    from ivy_async.sync import SyncScheduler
+
+    clock = VirtualClock()
+    log = Log()
+    with SyncScheduler(clock=clock) as sched, TraceRecorder(sched) as recorder:
+        sched.schedule(ticking(log, "driver", requires=("drive",), interrupted=SUSPEND))
+        for _ in range(50):
+            clock.advance(0.02)
+            sched.tick()
+        sched.schedule(ticking(log, "align", requires=("drive",), priority=1, ticks=1))
+        clock.advance(0.02)
+        sched.tick()  # align's one tick: it finishes, driver resumes
+        path = recorder.save(tmp_path / "match-trace.json")
+    data = json.loads(path.read_text(encoding="utf-8"))
+    check_chrome_trace(data)
+    assert data["otherData"]["clock"].startswith("VirtualClock(")
+    assert [(name, s, e) for name, cat, s, e in bars(data, 1, "drive") if cat == "holder"] == [
+        ("driver", 0.0, pytest.approx(1.0)),
+        ("align", pytest.approx(1.0), pytest.approx(1.02)),
+        ("driver", pytest.approx(1.02), pytest.approx(1.02)),
+    ]
+
+
+def test_a_closed_sync_scheduler_or_another_object_is_refused_at_once() -> None:
+    from ivy_async import IvyTypeError, SchedulerNotRunningError
+    from ivy_async.sync import SyncScheduler
+
+    sched = SyncScheduler(clock=VirtualClock())
+    sched.close()
+    with pytest.raises(SchedulerNotRunningError, match=r"^TraceRecorder: <SyncScheduler .*closed"):
+        TraceRecorder(sched)
+    with pytest.raises(
+        IvyTypeError,
+        match=r"^TraceRecorder: expected a Scheduler or a SyncScheduler, got 3 \(int\)$",
+    ):
+        TraceRecorder(3)  # type: ignore[arg-type]

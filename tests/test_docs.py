@@ -2,18 +2,22 @@
 
 The convention (also written down in docs/contributing-docs.md):
 
-- Every fenced block whose language is ``python`` (or ``py``) is an example. The blocks of one
-  page run in order, in one namespace, so a page can define a fake arm once and use it below.
-- A block that defines a top-level ``async def main()`` is run with
-  ``anyio.run(main, backend=...)`` right after the block is executed; each page runs once per
-  backend, asyncio and trio. A top-level ``anyio.run(main)`` written in the block (what a reader
-  would type) is replaced by that, so ``main`` runs once, on the backend under test.
-- Opt out, rarely, for an illustrative snippet that cannot run: put ``<!-- no-test -->`` on the
-  line before the fence. (Words after the language, as in ````` ```python skip `````, break the
-  site's rendering of the block; a test below rejects them.)
+- Every fenced block whose language is ``python`` (or ``py``) is an example, and it runs **on its
+  own**, as a reader would run it pasted into a fresh file: in a fresh namespace, in a fresh
+  process (one per page and backend, under a timeout), on asyncio and on trio.
+- A block that builds on the one above it says so: its fence is ```` ```{.python .continued} ````
+  and the site labels it "continues the example above". It runs after the blocks it continues,
+  in their namespace, and nowhere else. Everything else a block uses, it imports or defines.
+- A block that defines a top-level ``async def main()`` also runs it, with ``anyio.run(main)``
+  at the end of the block (a test checks it), exactly as the reader would. The runner makes
+  every ``anyio.run`` run on the backend under test.
+- A fragment that cannot run as it stands (robot code shown for its shape next to a runnable
+  version) is ```` ```{.python .fragment} ````: the site labels it as a fragment, and it is not
+  run. The home page says so; a test keeps the bare ``<!-- no-test -->`` opt-out, which readers
+  cannot see, out of the pages.
 - Examples check themselves with ``assert``; an example that only prints proves little.
 - A block titled like a pytest file (````` ```python title="test_arm.py" `````, or
-  ``conftest.py``) is not executed in the page: the page's titled blocks are written to a fresh
+  ``conftest.py``) is not executed alone: the page's titled blocks are written to a fresh
   directory as files of those names and ``pytest`` runs there, so a page can show real test
   files (and the modules they import, e.g. ``title="arm.py"``) that really pass.
 
@@ -31,6 +35,7 @@ import sys
 import types
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import anyio
 import pytest
@@ -39,6 +44,8 @@ ROOT = Path(__file__).resolve().parent.parent
 NO_TEST = "<!-- no-test -->"
 _FENCE_OPEN = re.compile(r"^(?P<indent>[ \t]*)(?P<fence>`{3,}|~{3,})[ \t]*(?P<info>[^`]*)$")
 _TITLE = re.compile(r"""title=["']([^"']+)["']""")
+CONTINUED, FRAGMENT = "continued", "fragment"  # the fence classes: {.python .continued}
+_CLASS = re.compile(r"(?<![\w-])\.([\w-]+)")
 
 
 @dataclass(frozen=True)
@@ -50,10 +57,12 @@ class Example:
     code: str
     skip: bool
     title: str | None = None
+    continued: bool = False
 
     @property
     def where(self) -> str:
-        return f"{self.path.relative_to(ROOT)}:{self.line}"
+        path = self.path.relative_to(ROOT) if self.path.is_relative_to(ROOT) else self.path
+        return f"{path}:{self.line}"
 
     @property
     def is_pytest_file(self) -> bool:
@@ -90,6 +99,7 @@ def extract_examples(path: Path, text: str | None = None) -> list[Example]:
         indent, fence = opened["indent"], opened["fence"]
         info = opened["info"]
         titled = _TITLE.search(info)
+        classes = set(_CLASS.findall(_TITLE.sub(" ", info))) if "{" in info else set()
         words = _TITLE.sub(" ", info).replace("{", " ").replace("}", " ").replace(".", " ").split()
         language = words[0].lower() if words else ""
         start = i + 1
@@ -103,9 +113,12 @@ def extract_examples(path: Path, text: str | None = None) -> list[Example]:
                 for ln in lines[start:end]
             ]
             before = lines[i - 1].strip() if i > 0 else ""
-            skip = before == NO_TEST
+            # A repository file included whole (--8<--) is run by its own tests.
+            included = body[0].lstrip().startswith("--8<--") if body else False
+            skip = before == NO_TEST or FRAGMENT in classes or included
             title = titled.group(1) if titled else None
-            examples.append(Example(path, start + 1, "\n".join(body) + "\n", skip, title))
+            code = "\n".join(body) + "\n"
+            examples.append(Example(path, start + 1, code, skip, title, CONTINUED in classes))
         i = end + 1
     return examples
 
@@ -129,40 +142,75 @@ def _is_anyio_run_main(node: ast.stmt) -> bool:
     )
 
 
-def run_page(examples: list[Example], backend: str, extra: dict[str, object] | None = None) -> None:
-    """Run a page's examples in order in one namespace; ``async def main()`` is awaited."""
-    # A real module in sys.modules, so dataclasses, typing and pickle can find the page's names.
-    module = types.ModuleType("__docs_example__")
-    module.__dict__.update(extra or {})
-    namespace = module.__dict__
-    sys.modules[module.__name__] = module
-    try:
-        _run_in(namespace, examples, backend)
-    finally:
-        del sys.modules[module.__name__]
-
-
-def _run_in(namespace: dict[str, object], examples: list[Example], backend: str) -> None:
+def chains(examples: list[Example]) -> list[list[Example]]:
+    """The page's runnable blocks grouped as a reader pastes them: each block alone, and a
+    ``.continued`` block after the blocks it continues."""
+    found: list[list[Example]] = []
     for example in examples:
         if example.skip or example.is_pytest_file:
             continue
-        # Pad with blank lines so a traceback names the Markdown file and its real line.
-        source = "\n" * (example.line - 1) + example.code
-        tree = ast.parse(source, filename=str(example.path))
-        # `anyio.run(main)` written in the example is what a reader runs; here main is run once,
-        # on the backend under test, instead.
-        tree.body = [node for node in tree.body if not _is_anyio_run_main(node)]
-        code = compile(tree, filename=str(example.path), mode="exec")
+        if example.continued:
+            assert found, f"{example.where}: a .continued block with no runnable block above it"
+            found[-1].append(example)
+        else:
+            found.append([example])
+    return found
+
+
+def run_alone(chain: list[Example], backend: str, extra: dict[str, object] | None = None) -> None:
+    """Run one block (and the blocks it continues) in a fresh namespace, as a fresh file would.
+
+    Every ``anyio.run`` in it runs on ``backend``.
+    """
+    # A real module in sys.modules, so dataclasses, typing and pickle can find the block's names.
+    module = types.ModuleType("__docs_example__")
+    module.__dict__.update(extra or {})
+    sys.modules[module.__name__] = module
+    real_run = anyio.run
+
+    def run_on_backend(func: Any, *args: Any, **_options: Any) -> Any:
+        return real_run(func, *args, backend=backend)
+
+    anyio.run = run_on_backend  # type: ignore[assignment]  # (same call, the backend fixed)
+    try:
+        for example in chain:
+            # Pad with blank lines so a traceback names the Markdown file and its real line.
+            source = "\n" * (example.line - 1) + example.code
+            # dont_inherit: this module's `from __future__ import annotations` must not leak in.
+            code = compile(source, filename=str(example.path), mode="exec", dont_inherit=True)
+            try:
+                exec(code, module.__dict__)
+            except BaseException as exc:
+                add_note = getattr(exc, "add_note", None)  # Python 3.11+
+                if add_note is not None:
+                    add_note(f"in the example at {example.where} (backend {backend})")
+                raise
+    finally:
+        anyio.run = real_run
+        del sys.modules[module.__name__]
+
+
+def _run_page_alone(page: Path, backend: str) -> int:
+    """The body of the subprocess: every chain of ``page``, each alone; 1 if one failed."""
+    import faulthandler
+    import traceback
+
+    failed = 0
+    for chain in chains(extract_examples(page)):
+        faulthandler.dump_traceback_later(BLOCK_TIMEOUT, exit=True)  # a hang names its line
         try:
-            exec(code, namespace)
-            if _defines_async_main(tree):
-                main = namespace.pop("main")
-                anyio.run(main, backend=backend)  # type: ignore[arg-type]
-        except BaseException as exc:
-            add_note = getattr(exc, "add_note", None)  # Python 3.11+
-            if add_note is not None:
-                add_note(f"in the example at {example.where} (backend {backend})")
-            raise
+            run_alone(chain, backend)
+        except BaseException:  # report every failing block of the page, not only the first
+            failed = 1
+            print(f"FAILED {chain[-1].where} (backend {backend}):", file=sys.stderr)
+            traceback.print_exc()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+    return failed
+
+
+BLOCK_TIMEOUT = 60.0
+"""Seconds a block (with the blocks it continues) may take before it counts as hung."""
 
 
 def run_pytest_files(examples: list[Example], directory: Path) -> subprocess.CompletedProcess[str]:
@@ -208,8 +256,20 @@ PYTEST_PAGES = [
 
 @pytest.mark.parametrize("backend", ["asyncio", "trio"])
 @pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
-def test_page_examples_run(page: Path, backend: str) -> None:
-    run_page(extract_examples(page), backend)
+def test_every_block_runs_alone(page: Path, backend: str) -> None:
+    """Each block (with the blocks it says it continues) in a fresh namespace, in a fresh
+    process: what a reader gets who pastes it into a new file."""
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    result = subprocess.run(
+        [sys.executable, "-m", "tests.test_docs", str(page.relative_to(ROOT)), backend],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=BLOCK_TIMEOUT * 5,
+        check=False,
+    )
+    assert result.returncode == 0, f"{page.relative_to(ROOT)} on {backend}:\n{result.stderr}"
 
 
 @pytest.mark.parametrize("page", PYTEST_PAGES, ids=[str(p.relative_to(ROOT)) for p in PYTEST_PAGES])
@@ -336,68 +396,102 @@ def test_a_longer_fence_may_contain_a_shorter_one() -> None:
 
 
 @pytest.mark.parametrize("backend", ["asyncio", "trio"])
-def test_async_main_runs_on_the_backend_and_shares_the_page_namespace(backend: str) -> None:
+def test_a_block_runs_in_a_fresh_namespace_on_the_backend(backend: str) -> None:
     page = ROOT / "README.md"
-    examples = [
-        Example(page, 1, "seen = []\n", False),
-        Example(
-            page,
-            5,
-            "import anyio\nasync def main():\n    seen.append("
-            "anyio.get_cancelled_exc_class().__module__.split('.')[0])\n",
-            False,
-        ),
-        Example(page, 9, "assert seen == [BACKEND]\n", False),
-    ]
-    run_page(examples, backend, extra={"BACKEND": backend})
-    with pytest.raises(NameError):  # a fresh run sees a fresh namespace
-        run_page(examples[1:2], backend)
-
-
-def test_anyio_run_main_in_an_example_runs_once_on_the_backend_under_test() -> None:
-    code = (
-        "import anyio\ncalls = []\nasync def main():\n"
-        "    calls.append(anyio.get_cancelled_exc_class().__module__.split('.')[0])\n"
-        "anyio.run(main)\nanyio.run(main, backend='asyncio')\n"
+    first = Example(page, 1, "seen = []\n", False)
+    second = Example(
+        page,
+        5,
+        "import anyio\nasync def main():\n    seen.append("
+        "anyio.get_cancelled_exc_class().__module__.split('.')[0])\n"
+        "anyio.run(main, backend='asyncio')\nassert seen == [BACKEND]\n",
+        False,
+        continued=True,
     )
-    examples = [
-        Example(ROOT / "README.md", 1, code, False),
-        Example(ROOT / "README.md", 9, "assert calls == ['trio']\n", False),
+    run_alone([first, second], backend, extra={"BACKEND": backend})
+    with pytest.raises(NameError):  # alone, a block sees only what it defines
+        run_alone([second], backend, extra={"BACKEND": backend})
+
+
+def test_blocks_are_grouped_alone_or_after_the_blocks_they_continue() -> None:
+    text = (
+        "```python\na = 1\n```\n"
+        "```{.python .continued}\nb = a\n```\n"
+        "```python\nc = 3\n```\n"
+        "```{.python .fragment}\nrobot.run()\n```\n"
+        '```python title="test_c.py"\ndef test_c(): ...\n```\n'
+        "```{.python .continued}\nd = c\n```\n"
+    )
+    grouped = chains(extract_examples(ROOT / "README.md", text))
+    assert [[e.code for e in chain] for chain in grouped] == [
+        ["a = 1\n", "b = a\n"],
+        ["c = 3\n", "d = c\n"],
     ]
-    run_page(examples, "trio")
 
 
 def test_a_failing_example_names_its_page_and_line() -> None:
     examples = [Example(ROOT / "docs" / "x.md", 7, "assert 1 == 2\n", False)]
     with pytest.raises(AssertionError) as info:
-        run_page(examples, "asyncio")
+        run_alone(examples, "asyncio")
     assert "docs/x.md:7" in "".join(getattr(info.value, "__notes__", ["docs/x.md:7"]))
     entry = info.traceback[-1]
     assert (Path(entry.path).name, entry.lineno + 1) == ("x.md", 7)
 
 
-def _imports_anyio(tree: ast.Module) -> bool:
-    return any(
-        isinstance(node, ast.Import) and any(alias.name == "anyio" for alias in node.names)
-        for node in tree.body
+def test_a_page_run_reports_every_failing_block_and_fails(tmp_path: Path) -> None:
+    page = tmp_path / "x.md"
+    page.write_text(
+        "```python\nassert 1 == 2\n```\n```python\nok = 1\n```\n```python\nnope\n```\n",
+        encoding="utf-8",
     )
+    result = subprocess.run(
+        [sys.executable, "-m", "tests.test_docs", str(page), "trio"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 1
+    assert result.stderr.count("FAILED ") == 2
+    assert "NameError: name 'nope' is not defined" in result.stderr
 
 
-@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
-def test_the_first_main_on_a_page_runs_as_shown(page: Path) -> None:
-    """A reader copies the first example that does something: it must say how it is run."""
-    examples = [e for e in extract_examples(page) if not e.skip and not e.is_pytest_file]
-    trees = [ast.parse(e.code) for e in examples]
-    first = next((i for i, tree in enumerate(trees) if _defines_async_main(tree)), None)
-    if first is None:
-        return
-    example, tree = examples[first], trees[first]
-    assert any(_is_anyio_run_main(node) for node in tree.body), (
-        f"{example.where}: end the page's first `async def main()` block with `anyio.run(main)`"
-    )
-    assert any(_imports_anyio(t) for t in trees[: first + 1]), (
-        f"{example.where}: `import anyio` in this block (or one above it)"
-    )
+RUNNABLE = [
+    (page, example)
+    for page in PAGES
+    for example in extract_examples(page)
+    if not example.skip and not example.is_pytest_file
+]
+
+
+def test_every_block_that_defines_main_runs_it() -> None:
+    """``async def main()`` with no ``anyio.run(main)`` below it does nothing when pasted."""
+    silent = [
+        example.where
+        for _, example in RUNNABLE
+        if _defines_async_main(tree := ast.parse(example.code))
+        and not any(_is_anyio_run_main(node) for node in tree.body)
+    ]
+    assert not silent, f"end these blocks with `anyio.run(main)`: {silent}"
+
+
+def test_no_block_opts_out_where_a_reader_cannot_see_it() -> None:
+    """A block that is not run says so on the site (``{.python .fragment}``), so the home page's
+    promise that every other block runs stays exact."""
+    hidden = [
+        f"{page.relative_to(ROOT)}:{number}"
+        for page in doc_pages()
+        for number, line in enumerate(page.read_text(encoding="utf-8").splitlines(), start=1)
+        if line.strip() == NO_TEST
+    ]
+    assert not hidden, f"write these fences as ```{{.python .fragment}} instead: {hidden}"
+
+
+def test_the_fragment_and_continued_labels_are_styled() -> None:
+    css = (ROOT / "docs" / "stylesheets" / "extra.css").read_text(encoding="utf-8")
+    for name in (CONTINUED, FRAGMENT):
+        assert re.search(rf"\.highlight\.{name}::before\s*\{{[^}}]*content:", css), name
 
 
 # -- the API reference covers the public surface --------------------------------------------------
@@ -440,7 +534,7 @@ def test_every_public_name_is_in_the_api_reference() -> None:
 # source (CI runs `make docs` first), else build the site into a temporary directory; without the
 # docs extra (`make docs` installs it) they are skipped.
 
-_SITE_SOURCES = ("docs", "ivy_async", "mkdocs.yml", "CHANGELOG.md")
+_SITE_SOURCES = ("docs", "ivy_async", "examples", "mkdocs.yml", "CHANGELOG.md")
 
 
 def _newest_source() -> float:
@@ -622,3 +716,7 @@ def test_diagrams_render_in_a_browser_with_no_network(
     assert "Syntax error in text" not in dom, f"{page.name}: mermaid cannot parse a diagram"
     assert dom.count('<pre class="mermaid">') == 0, f"{page.name}: a diagram was left as source"
     assert dom.count('<div class="mermaid">') == expected
+
+
+if __name__ == "__main__":  # the fresh process of test_every_block_runs_alone
+    sys.exit(_run_page_alone(Path(sys.argv[1]).resolve(), sys.argv[2]))

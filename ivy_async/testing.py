@@ -53,8 +53,11 @@ async def advance(scheduler: Scheduler, seconds: float, *, step: float | None = 
       period of 0.02, ``advance(s, 1.0)`` is 50 ticks, the last at 1.0 s, and ``s.time`` is 1.0
       when it returns; the loop goes on at the caller's next ``await``.
 
-    Times are compared exactly on the clock's grid, so float noise (``1.0 / 0.02`` is
-    50.00000000000001, ``0.1 + 0.2`` is not 0.3) never adds or drops a tick.
+    On a manually ticked scheduler, what was asked for before the call first takes effect at the
+    current time (``settle()``): a run scheduled just before begins now, so ``wait(0.1)``
+    scheduled at 0 finishes at the tick at 0.1. Times are compared exactly on the clock's grid,
+    so float noise (``1.0 / 0.02`` is 50.00000000000001, ``0.1 + 0.2`` is not 0.3) never adds
+    or drops a tick.
 
     A [`SyncScheduler`][ivy_async.sync.SyncScheduler] is refused: it is driven by plain calls, so
     advance its clock and call ``sched.tick()`` in a loop instead.
@@ -85,6 +88,9 @@ async def advance(scheduler: Scheduler, seconds: float, *, step: float | None = 
             )
     if period is not None:
         return await _let_the_loop_run(scheduler, clock, duration) if duration else 0
+    # What was asked for before the call happens at the time it was asked: a run scheduled just
+    # before begins now, not after the clock has moved (a 0.1 s wait then ends at +0.1 s).
+    await scheduler.settle()
     step = MANUAL_STEP if step is None else step
     ticks = math.ceil(duration / step - _EPSILON) if duration else 0
     for _ in range(ticks):

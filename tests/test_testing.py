@@ -102,6 +102,15 @@ async def test_advance_ticks_every_20_ms_by_default(ivy_scheduler: Scheduler) ->
 
 
 @pytest.mark.anyio
+async def test_advance_begins_what_was_scheduled_before_it_at_the_time_it_was_scheduled(
+    ivy_scheduler: Scheduler,
+) -> None:
+    run = ivy_scheduler.schedule(wait(0.1))  # its start segment has not run yet
+    assert await advance(ivy_scheduler, 0.1) == 5
+    assert run.state is RunState.FINISHED  # counted from 0.0, not from the first tick at 0.02
+
+
+@pytest.mark.anyio
 async def test_advance_ticks_at_the_given_step(ivy_scheduler: Scheduler) -> None:
     times: list[float] = []
     ivy_scheduler.schedule(_counting(times))

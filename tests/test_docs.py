@@ -256,13 +256,15 @@ PYTEST_PAGES = [
 
 @pytest.mark.parametrize("backend", ["asyncio", "trio"])
 @pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
-def test_every_block_runs_alone(page: Path, backend: str) -> None:
+def test_every_block_runs_alone(page: Path, backend: str, tmp_path: Path) -> None:
     """Each block (with the blocks it says it continues) in a fresh namespace, in a fresh
-    process: what a reader gets who pastes it into a new file."""
-    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    process: what a reader gets who pastes it into a new file. The process runs in an empty
+    directory, so what a block writes (a trace, NetworkTables' file) lands there."""
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": path}
     result = subprocess.run(
-        [sys.executable, "-m", "tests.test_docs", str(page.relative_to(ROOT)), backend],
-        cwd=ROOT,
+        [sys.executable, "-m", "tests.test_docs", str(page), backend],
+        cwd=tmp_path,
         env=env,
         capture_output=True,
         text=True,
@@ -446,7 +448,8 @@ def test_a_page_run_reports_every_failing_block_and_fails(tmp_path: Path) -> Non
     )
     result = subprocess.run(
         [sys.executable, "-m", "tests.test_docs", str(page), "trio"],
-        cwd=ROOT,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
         capture_output=True,
         text=True,
         timeout=120,

@@ -28,6 +28,7 @@ a page another engineer adds is tested without touching this file.
 from __future__ import annotations
 
 import ast
+import json
 import os
 import re
 import subprocess
@@ -723,3 +724,42 @@ def test_diagrams_render_in_a_browser_with_no_network(
 
 if __name__ == "__main__":  # the fresh process of test_every_block_runs_alone
     sys.exit(_run_page_alone(Path(sys.argv[1]).resolve(), sys.argv[2]))
+
+
+# -- search ----------------------------------------------------------------------------------------
+
+
+def _search_ranking(site: Path, query: str) -> list[str]:
+    """The site's search index ranked for ``query`` the way its search weighs a match: every
+    term must occur; a term in a section's title counts as much as the index's title boost
+    (1000) terms in its text, and a page's ``search: boost`` front matter multiplies. (An
+    approximation of lunr's scoring, which also weighs rare terms more: enough to keep the
+    teaching page ahead of the API pages that only mention the words.)"""
+    index = json.loads((site / "search" / "search_index.json").read_text(encoding="utf-8"))
+    fields = index["config"]["fields"]
+    split = re.compile(index["config"]["separator"])
+    terms = [t for t in split.split(query.lower()) if t]
+    scored: list[tuple[float, str]] = []
+    for doc in index["docs"]:
+        title = [t for t in split.split(_TAG.sub(" ", doc["title"]).lower()) if t]
+        text = [t for t in split.split(_TAG.sub(" ", doc["text"]).lower()) if t]
+        in_title = sum(title.count(term) for term in terms)
+        in_text = sum(text.count(term) for term in terms)
+        if not all(term in title or term in text for term in terms):
+            continue
+        weight = fields["title"]["boost"] * in_title + fields["text"]["boost"] * in_text
+        scored.append((-weight * float(doc.get("boost", 1.0)), doc["location"]))
+    return [location for _, location in sorted(scored)]
+
+
+@pytest.mark.parametrize(
+    ("query", "first"),
+    [
+        ("virtual time", "testing/"),
+        ("InterruptedBehavior.SUSPEND", "checkpoints/#suspension"),
+    ],
+)
+def test_search_finds_the_teaching_page_first(site: Path, query: str, first: str) -> None:
+    ranked = _search_ranking(site, query)
+    assert ranked, f"nothing found for {query!r}"
+    assert ranked[0].startswith(first), f"{query!r} finds first: {ranked[:5]}"

@@ -29,7 +29,10 @@ TraceEventView = Mapping[str, Any]
 _CHILD_TOP = 0.29
 _CHILD_LANES = 0.33
 
-_PLOT_WIDTH_PX = 1250  # the axes' width at 13 in and 110 dpi, give or take the labels
+# 10 in at 110 dpi: shown at a docs page's width (about 1000 px), the 8 pt labels read at about
+# 11 px (at 13 in they shrank to 6 or 7 px).
+_FIGURE_WIDTH_IN = 10.0
+_PLOT_WIDTH_PX = 950  # the axes' width at 10 in and 110 dpi, give or take the labels
 
 _OUTLINED = {"markeredgecolor": "black", "markeredgewidth": 0.5}
 _MARKERS: dict[str, dict[str, Any]] = {
@@ -60,7 +63,7 @@ def draw(
             if e.get("ph") == "X" and e.get("pid") == REQUIREMENTS_PID
         )
     )
-    fig = Figure(figsize=(13, 1.6 + 0.75 * max(1, len(rows))), layout="constrained")
+    fig = Figure(figsize=(_FIGURE_WIDTH_IN, 1.6 + 0.75 * max(1, len(rows))), layout="constrained")
     picture = _Picture(fig.add_subplot(), events, tids, rows, commands)
     for e in events:
         picture.draw(e)

@@ -131,3 +131,106 @@ def test_subsystems_name_themselves_in_messages() -> None:
         "arm",
         "shooter",
     ]
+
+
+# -- the docs' pictures (ivy_async.examples.pictures) ----------------------------------------------
+
+ROOT = Path(__file__).resolve().parent.parent
+PICTURES = ("arm-override.png", "arm-queue.png", "arm-suspend.png", "binding-actions.png")
+LOOP_PICTURE = "ivy-robot-loop.png"
+
+
+def _draw(command: list[str], folder: Path) -> list[str]:
+    """Run a picture script into ``folder``; the names of the files it says it drew."""
+    result = subprocess.run(
+        [sys.executable, *command, str(folder / "img")],
+        cwd=folder,  # NetworkTables writes its file here
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    return sorted(Path(line).name for line in result.stdout.splitlines() if line.endswith(".png"))
+
+
+def test_the_pictures_script_draws_every_picture_the_docs_show(tmp_path: Path) -> None:
+    drawn = _draw(["-m", "ivy_async.examples.pictures"], tmp_path)
+    assert drawn == sorted(PICTURES)
+    _check_pictures(tmp_path, PICTURES)
+
+
+@pytest.mark.timeout(120, method="thread")  # stepTiming blocks in C: only a thread can time it out
+def test_the_robot_loop_picture_is_recorded_from_an_ivy_robot(tmp_path: Path) -> None:
+    pytest.importorskip("commands2", reason="the loop picture runs an IvyRobot (robotpy extra)")
+    assert _draw([str(ROOT / "examples" / "ivy_robot_loop.py")], tmp_path) == [LOOP_PICTURE]
+    _check_pictures(tmp_path, (LOOP_PICTURE,))
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import ivy_robot_loop
+    finally:
+        sys.path.remove(str(ROOT / "examples"))
+    order = [what for loop, _, what in ivy_robot_loop.record_loops(4) if loop == 2]
+    assert order == [
+        "your teleopPeriodic()",
+        "your robotPeriodic()",
+        "commands2 subsystem periodic()",
+        "commands2 command execute()",
+        "ivy_async Subsystem periodic()",
+        "ivy_async binding polled",
+        "ivy_async command body (slice)",
+    ]
+
+
+def _check_pictures(folder: Path, names: tuple[str, ...]) -> None:
+    pages = "\n".join(p.read_text(encoding="utf-8") for p in (ROOT / "docs").glob("*.md"))
+    for name in names:
+        assert (folder / "img" / name).read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+        assert (ROOT / "docs" / "img" / name).is_file(), f"commit docs/img/{name}"
+        assert f"img/{name}" in pages, f"no docs page shows img/{name}"
+
+
+@pytest.mark.parametrize(
+    ("scene", "marks"),
+    [
+        ("arm-override.png", {"interruption"}),
+        ("arm-queue.png", {"queued"}),
+        ("arm-suspend.png", {"suspension", "suspended"}),
+    ],
+)
+def test_each_arm_picture_shows_its_outcome(
+    scene: str, marks: set[str], anyio_backend: str
+) -> None:
+    import anyio
+
+    from ivy_async.examples.pictures import ARM_SCENES, SCENE_LENGTH, _play_arm_scene
+
+    (played,) = [s for s in ARM_SCENES if s.file == scene]
+    trace = anyio.run(_play_arm_scene, played, backend=anyio_backend)
+    categories = {e.get("cat") for e in trace["traceEvents"]}
+    outcomes = {"interruption", "queued", "suspension", "suspended"}
+    assert categories & outcomes == marks
+    holders = [e["name"] for e in trace["traceEvents"] if e.get("cat") == "holder"]
+    expected = ["raise arm", "lower arm", "raise arm"] if "suspended" in marks else None
+    assert holders == (expected or ["raise arm", "lower arm"])
+    assert trace["otherData"]["end_time"] == pytest.approx(SCENE_LENGTH)
+
+
+def test_the_binding_picture_samples_each_action_as_the_binding_table_says(
+    anyio_backend: str,
+) -> None:
+    import anyio
+
+    from ivy_async.examples.pictures import _play_binding, _spans
+
+    def spans(action: str) -> list[tuple[float, float]]:
+        got = _spans(anyio.run(_play_binding, action, backend=anyio_backend))
+        return [(round(start, 2), round(length, 2)) for start, length in got]
+
+    assert spans("rise") == [(0.2, 0.3), (1.0, 0.3)]  # the 0.3 s command, from each press
+    assert spans("fall") == [(0.7, 0.3), (1.8, 0.3)]  # ... and from each release
+    assert spans("rise_to_fall") == [(0.2, 0.5), (1.0, 0.8)]  # while held
+    # while released, from the first release (the value before the first tick counts as False)
+    assert spans("fall_to_rise") == [(0.7, 0.3), (1.8, 0.82)]
+    assert spans("toggle_rise") == [(0.2, 0.8)]  # on at the first press, off at the second
+    assert spans("toggle_fall") == [(0.7, 1.1)]  # on at the first release, off at the second

@@ -281,7 +281,7 @@ async def test_the_timeline_png_has_a_row_per_requirement(tmp_path: Path) -> Non
     assert png.startswith(PNG_MAGIC)
     width = int.from_bytes(png[16:20], "big")
     height = int.from_bytes(png[20:24], "big")
-    assert width == 1430  # 13 in at 110 dpi
+    assert width == 1100  # 10 in at 110 dpi: legible at a docs page's width
     assert height > 300
     again = render_timeline(result.trace_path, tmp_path / "again.svg", title="redrawn")
     assert again.rows == result.rows

@@ -97,6 +97,16 @@ class VirtualClock:
         self._step = step
         self._set(self._num + step)
 
+    def _hold(self, gate: anyio.Event) -> None:
+        """Make sleepers wait for ``gate`` before they move time (until `_release`)."""
+        self._gate = gate
+
+    def _release(self, gate: anyio.Event) -> None:
+        """Let the sleepers held by ``gate`` go on."""
+        if self._gate is gate:
+            self._gate = None
+        gate.set()
+
     async def sleep_until(self, deadline: float) -> None:
         gate = self._gate
         if gate is not None:

@@ -128,7 +128,7 @@ async def _let_the_loop_run(scheduler: Scheduler, clock: VirtualClock, duration:
         counted += 1
         if tick.time >= until:
             reached = True
-            clock._gate = gate  # the loop's sleep after this tick waits for the gate
+            clock._hold(gate)  # the loop's sleep after this tick waits for the gate
 
     unsubscribe = scheduler.events.subscribe(on_tick, Tick)
     try:
@@ -136,7 +136,5 @@ async def _let_the_loop_run(scheduler: Scheduler, clock: VirtualClock, duration:
             await anyio.lowlevel.checkpoint()
     finally:
         unsubscribe()
-        if clock._gate is gate:
-            clock._gate = None
-        gate.set()  # the loop goes on at the caller's next checkpoint
+        clock._release(gate)  # the loop goes on at the caller's next checkpoint
     return counted

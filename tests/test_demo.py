@@ -165,12 +165,16 @@ def test_the_robot_loop_picture_is_recorded_from_an_ivy_robot(tmp_path: Path) ->
     pytest.importorskip("commands2", reason="the loop picture runs an IvyRobot (robotpy extra)")
     assert _draw([str(ROOT / "examples" / "ivy_robot_loop.py")], tmp_path) == [LOOP_PICTURE]
     _check_pictures(tmp_path, (LOOP_PICTURE,))
-    sys.path.insert(0, str(ROOT / "examples"))
-    try:
-        import ivy_robot_loop
-    finally:
-        sys.path.remove(str(ROOT / "examples"))
-    order = [what for loop, _, what in ivy_robot_loop.record_loops(4) if loop == 2]
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "ivy_robot_loop", ROOT / "examples" / "ivy_robot_loop.py"
+    )
+    assert spec is not None
+    assert spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    order = [what for loop, _, what in script.record_loops(4) if loop == 2]
     assert order == [
         "your teleopPeriodic()",
         "your robotPeriodic()",

@@ -72,7 +72,7 @@ class Example:
 
 
 def doc_pages() -> list[Path]:
-    """README.md and every public docs page (``docs/_*.md`` are internal notes, not pages)."""
+    """README.md and every public docs page (``docs/_*.md`` are notes beside files, not pages)."""
     pages = [ROOT / "README.md"] if (ROOT / "README.md").exists() else []
     docs = ROOT / "docs"
     if docs.is_dir():
@@ -615,8 +615,8 @@ def test_no_sphinx_role_is_printed_as_text(site: Path) -> None:
 
 
 def test_no_page_cites_a_document_outside_the_site(site: Path) -> None:
-    # The behaviour specification the project was built from is not published: the docs state
-    # the rules themselves.
+    # A reader can open only what is published: the docs state the rules themselves instead of
+    # citing a section of a document the site does not have.
     cites = re.compile(r"\bSPEC\b|§\s*\d+")
     assert not _offenders(site, cites, text="html")
 

@@ -66,3 +66,21 @@ async def test_live_view_prints_above_and_updates(sched: Scheduler) -> None:
     out = console.file.getvalue()  # type: ignore[attr-defined]
     assert "hello [not markup]" in out
     assert "robot ok" in out
+
+
+def test_a_sync_scheduler_is_shown_as_the_async_one_is() -> None:
+    from ivy_async.sync import SyncScheduler
+    from ivy_async.testing import VirtualClock
+
+    log = Log()
+    clock = VirtualClock()
+    with SyncScheduler(clock=clock) as sched:
+        sched.schedule(ticking(log, "driver", requires=("drive",)))
+        for _ in range(5):
+            clock.advance(0.02)
+            sched.tick()
+        text = text_of(render_snapshot(sched.snapshot(), title="robot"))
+    assert "robot at 0.10 s" in text
+    assert "driver" in text
+    assert "running" in text
+    assert "ticks 5" in text

@@ -210,7 +210,7 @@ def _run_page_alone(page: Path, backend: str) -> int:
     return failed
 
 
-BLOCK_TIMEOUT = 60.0
+BLOCK_TIMEOUT = float(os.environ.get("IVY_DOCS_BLOCK_TIMEOUT", "60"))
 """Seconds a block (with the blocks it continues) may take before it counts as hung."""
 
 
@@ -459,6 +459,22 @@ def test_a_page_run_reports_every_failing_block_and_fails(tmp_path: Path) -> Non
     assert result.returncode == 1
     assert result.stderr.count("FAILED ") == 2
     assert "NameError: name 'nope' is not defined" in result.stderr
+
+
+def test_a_hung_block_fails_its_page_and_names_its_line(tmp_path: Path) -> None:
+    page = tmp_path / "x.md"
+    page.write_text("```python\nimport time\n\nwhile True:\n    time.sleep(0.01)\n```\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "tests.test_docs", str(page), "asyncio"],
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT), "IVY_DOCS_BLOCK_TIMEOUT": "0.5"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode != 0
+    assert f'File "{page}", line 5' in result.stderr  # faulthandler's dump: where it hung
 
 
 RUNNABLE = [

@@ -207,3 +207,14 @@ def exact_seconds(seconds: float) -> tuple[int, int]:
             _EXACT.clear()
         _EXACT[seconds] = found
     return found
+
+
+def hold_sleepers(clock: VirtualClock, gate: anyio.Event) -> None:
+    """Make ``clock``'s sleepers wait for ``gate`` before they move time (``testing.advance``
+    holds a periodic loop after its last tick this way), until `release_sleepers`."""
+    clock._hold(gate)
+
+
+def release_sleepers(clock: VirtualClock, gate: anyio.Event) -> None:
+    """Let the sleepers that `hold_sleepers` held with ``gate`` go on."""
+    clock._release(gate)

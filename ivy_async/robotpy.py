@@ -60,7 +60,7 @@ from ._run import Run
 from ._scheduler import Scheduler
 from ._validate import on_behalf_of, pass_through_frames_of, user_location
 from .gamepad import Gamepad
-from .sync import SyncScheduler
+from .sync import SyncScheduler, robot_scheduler, robot_tick, start_robot_scheduler
 
 __all__ = (
     "FPGAClock",
@@ -581,7 +581,7 @@ class IvyRobot(wpilib.TimedRobot):
             "hook_timeout": hook_timeout,
             "propagate_failures": propagate_failures,
         }
-        sched = self._ivy_scheduler = SyncScheduler._unstarted(
+        sched = self._ivy_scheduler = robot_scheduler(
             f"{type(self).__name__} (an IvyRobot)", **self._ivy_options
         )
         self._mode_bindings: dict[str, Binding] = {}
@@ -640,7 +640,8 @@ class IvyRobot(wpilib.TimedRobot):
 
     def startCompetition(self) -> None:
         sched = self._ivy_scheduler
-        sched._start()  # in the robot loop's thread, which runs every command from now on
+        # in the robot loop's thread, which runs every command from now on
+        start_robot_scheduler(sched)
         if self._claims is not None:
             self._claims.watch()  # before robotInit: what it schedules in commands2 is seen
         try:
@@ -659,11 +660,11 @@ class IvyRobot(wpilib.TimedRobot):
             pad.poll()
         claims = self._claims
         if claims is None:
-            self._ivy_scheduler._tick()
+            robot_tick(self._ivy_scheduler)
             return
         claims.watch().run()
         claims.before_tick()
-        self._ivy_scheduler._tick()
+        robot_tick(self._ivy_scheduler)
         claims.after_tick()
 
     def _disabled_gate(self) -> None:

@@ -473,3 +473,23 @@ def _close_open_schedulers() -> None:
             sched.close()
         except BaseException:  # exiting anyway: report it, close the others
             logger.exception("closing %r at interpreter exit failed", sched)
+
+
+# -- the robot loop's door: IvyRobot makes, starts and ticks its scheduler through these ----------
+
+
+def robot_scheduler(ticked_by: str, **options: Any) -> SyncScheduler:
+    """A scheduler for a robot loop named ``ticked_by``, made now (bindings, defaults and
+    subsystems may be added at once) and started by `start_robot_scheduler` in the loop's own
+    thread; a ``tick()`` of anyone else's raises."""
+    return SyncScheduler._unstarted(ticked_by, **options)
+
+
+def start_robot_scheduler(sched: SyncScheduler) -> None:
+    """Open ``sched``'s event loop in the calling thread (the robot loop's)."""
+    sched._start()
+
+
+def robot_tick(sched: SyncScheduler) -> None:
+    """The robot loop's own tick of ``sched`` (the one ``tick()`` refuses to double)."""
+    sched._tick()

@@ -23,6 +23,7 @@ import math
 import anyio.lowlevel
 
 from ._clock import VirtualClock as VirtualClock
+from ._clock import hold_sleepers, release_sleepers
 from ._errors import IvyTypeError, IvyValueError
 from ._events import Event, Tick
 from ._scheduler import Scheduler
@@ -128,7 +129,7 @@ async def _let_the_loop_run(scheduler: Scheduler, clock: VirtualClock, duration:
         counted += 1
         if tick.time >= until:
             reached = True
-            clock._hold(gate)  # the loop's sleep after this tick waits for the gate
+            hold_sleepers(clock, gate)  # the loop's sleep after this tick waits for the gate
 
     unsubscribe = scheduler.events.subscribe(on_tick, Tick)
     try:
@@ -136,5 +137,5 @@ async def _let_the_loop_run(scheduler: Scheduler, clock: VirtualClock, duration:
             await anyio.lowlevel.checkpoint()
     finally:
         unsubscribe()
-        clock._release(gate)  # the loop goes on at the caller's next checkpoint
+        release_sleepers(clock, gate)  # the loop goes on at the caller's next checkpoint
     return counted

@@ -95,8 +95,26 @@ PRIVATE_HOPS: frozenset[Key] = frozenset(
         ("_steps.py", "_program_factory"),
         ("_utilities.py", "_from_body"),
         ("_utilities.py", "_from_program"),
-        # asyncio's own future protocol
+    }
+)
+
+# (file, private attribute of another library's object: asyncio's, commands2's). Not a question
+# of who owns ivy_async's state, but each is a bet on that library's internals across its
+# releases, so each is listed here (and in docs/design.md) with its reason and fallback.
+FOREIGN_PRIVATES: frozenset[Key] = frozenset(
+    {
+        # asyncio's own future protocol: how a plain future tells a task that it waits on it
         ("_kernel/_backends/asyncio.py", "_asyncio_future_blocking"),
+        # the sync bridge turns its loop until the call is done (no extra stop turn per call);
+        # where these are missing it falls back to run_until_complete
+        ("sync.py", "_asyncgen_finalizer_hook"),
+        ("sync.py", "_asyncgen_firstiter_hook"),
+        ("sync.py", "_ready"),
+        ("sync.py", "_run_once"),
+        ("sync.py", "_set_running_loop"),
+        # commands2's registered subsystems, for the claims shared with IvyRobot's scheduler;
+        # without it the claims fall back to the subsystems its commands require
+        ("robotpy.py", "_subsystems"),
     }
 )
 
@@ -109,7 +127,7 @@ FOREIGN_WRITES: frozenset[Key] = frozenset(
 
 # The allow-lists only shrink: an entry that no longer offends fails its check, and these are
 # the most each may hold (lower them as entries go; never raise them).
-AT_MOST = {"PRIVATE_HOPS": 30, "FOREIGN_WRITES": 1}
+AT_MOST = {"PRIVATE_HOPS": 30, "FOREIGN_PRIVATES": 7, "FOREIGN_WRITES": 1}
 
 
 # -- the checks ------------------------------------------------------------------------------------
@@ -471,6 +489,17 @@ def _owners() -> Owners:
     return Owners.of(_package())
 
 
+def own_private_hops(path: str, tree: ast.Module) -> list[Violation]:
+    """The private hops into ivy_async's own state (another library's are `foreign_privates`)."""
+    return [v for v in private_hops(path, tree) if v.key not in FOREIGN_PRIVATES]
+
+
+def foreign_privates(path: str, tree: ast.Module) -> list[Violation]:
+    """The listed reaches into another library's privates that the code still makes (a new one
+    is a private hop until it is listed, with its reason, in FOREIGN_PRIVATES)."""
+    return [v for v in private_hops(path, tree) if v.key in FOREIGN_PRIVATES]
+
+
 def problems(
     check: Check, sources: Iterable[tuple[str, ast.Module]], allowed: frozenset[Key], listed: str
 ) -> list[str]:
@@ -492,7 +521,8 @@ def problems(
 CHECKS: Mapping[str, tuple[Check, frozenset[Key]]] = {
     "LONG_DEFINITIONS": (long_definitions, LONG_DEFINITIONS),
     "BACKEND_COMPARISONS": (backend_comparisons, BACKEND_COMPARISONS),
-    "PRIVATE_HOPS": (private_hops, PRIVATE_HOPS),
+    "PRIVATE_HOPS": (own_private_hops, PRIVATE_HOPS),
+    "FOREIGN_PRIVATES": (foreign_privates, FOREIGN_PRIVATES),
     "FOREIGN_WRITES": (foreign_writes, FOREIGN_WRITES),
 }
 

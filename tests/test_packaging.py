@@ -217,7 +217,7 @@ def test_the_wheel_holds_every_module_and_py_typed(built: tuple[Path, Path, str]
     with zipfile.ZipFile(wheel) as archive:
         shipped = {n for n in archive.namelist() if n.startswith("ivy_async/")}
     wanted = package_files(SOURCE)
-    assert {"ivy_async/py.typed", "ivy_async/_backends/__init__.py"} <= wanted
+    assert {"ivy_async/py.typed", "ivy_async/_kernel/_backends/__init__.py"} <= wanted
     assert sorted(wanted - shipped) == []
     assert sorted(shipped - wanted) == []  # nothing stale (a deleted module, a build leftover)
 
@@ -290,7 +290,7 @@ def test_every_module_of_the_package_imports() -> None:
         for info in pkgutil.walk_packages(ivy_async.__path__, "ivy_async.")
         if not info.name.endswith(".__main__")
     ]
-    assert "ivy_async._backends.trio" in names
+    assert "ivy_async._kernel._backends.trio" in names
     failed = {}
     for name in names:
         try:
@@ -314,7 +314,7 @@ def test_the_suite_runs_on_the_installed_wheel() -> None:
     assert not SOURCE.exists(), "the checkout's ivy_async/ is here and could be imported"
     assert "site-packages" in package.parts, package
     # Not an editable install: the files are in site-packages itself.
-    assert (package / "_backends" / "__init__.py").is_file()
+    assert (package / "_kernel" / "_backends" / "__init__.py").is_file()
     direct = importlib.metadata.distribution("ivy-async").read_text("direct_url.json") or ""
     assert '"editable"' not in direct, direct
 

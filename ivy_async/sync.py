@@ -58,6 +58,7 @@ from ._errors import IvyError, SchedulerNotRunningError
 from ._protocols import ClosedOnExit
 from ._scheduler import Scheduler
 from ._sigint import in_command_code as _in_command_code
+from ._sigint import note_interrupt
 
 if TYPE_CHECKING:
     from ._bindings import Binding
@@ -166,7 +167,9 @@ class SyncScheduler(ClosedOnExit):
     def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
         if self._closed or not self._in_loop() or _in_command_code(frame):
             raise KeyboardInterrupt  # where Python would raise it: nothing of ours is half done
-        # In ivy_async's or the loop's own bookkeeping: raise between two callbacks instead.
+        # In ivy_async's or the loop's own bookkeeping: raise between two callbacks instead, and
+        # note it, so the stall watchdog delivers it if the next slice never yields.
+        note_interrupt()
         self._loop.call_soon_threadsafe(_raise_keyboard_interrupt)
 
     async def _host_main(self, opened: asyncio.Future[None]) -> None:

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 try:
     import commands2
@@ -51,7 +51,11 @@ from ._command import Command, check_command
 from ._enums import BlockedBehavior, ConflictBehavior, EndCondition, InterruptedBehavior
 from ._errors import IvyError, IvyTypeError
 from ._run import Run
+from .replay import _robot as _logged
 from .sync import SyncScheduler
+
+if TYPE_CHECKING:
+    from .replay import Log
 
 __all__ = (
     "FPGAClock",
@@ -314,6 +318,14 @@ class IvyRobot(wpilib.TimedRobot):
     its hooks); options: ``clock`` (default [`FPGAClock`][ivy_async.robotpy.FPGAClock]),
     ``hook_timeout``, ``propagate_failures``, as for
     [`SyncScheduler`][ivy_async.sync.SyncScheduler].
+
+    ``log``: a [`replay.record`][ivy_async.replay.record] or
+    [`replay.replay`][ivy_async.replay.replay] log. The robot then runs its loop itself (as
+    AdvantageKit's ``LoggedRobot`` does): ``log.cycle()`` at the top of every loop, before any
+    of your code; the driver station's state and joysticks logged as the inputs
+    ``DriverStation`` (replaying: fed back to WPILib's simulated driver station); the scheduler
+    on ``log.clock`` with every decision in the log. Replaying, the loop runs the log's cycles
+    as fast as it can and returns at its end. ``addPeriodic`` callbacks do not run in that loop.
     """
 
     uses_commands2: ClassVar[bool] = True
@@ -331,8 +343,15 @@ class IvyRobot(wpilib.TimedRobot):
         clock: Clock | None = None,
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
+        log: Log | None = None,
     ) -> None:
         super().__init__(period)
+        # -- replay: the log given, or the one `python -m ivy_async.replay` replays.
+        self._ivy_log = _logged.log_for_robot(log, clock)
+        self._ivy_logged_loop: _logged.LoggedLoop | None = None
+        if self._ivy_log is not None:
+            clock = self._ivy_log.clock
+            self._ivy_logged_loop = _logged.LoggedLoop(self, self._ivy_log, self._ivy_loop)
         self._ivy_options: dict[str, object] = {
             "clock": clock if clock is not None else FPGAClock(),
             "hook_timeout": hook_timeout,
@@ -340,7 +359,8 @@ class IvyRobot(wpilib.TimedRobot):
         }
         self._ivy_scheduler: SyncScheduler | None = None
         self._mode_bindings: dict[str, Binding] = {}
-        self.addPeriodic(self._ivy_loop, period, self.scheduler_offset)
+        if self._ivy_logged_loop is None:
+            self.addPeriodic(self._ivy_loop, period, self.scheduler_offset)
 
     @property
     def scheduler(self) -> SyncScheduler:
@@ -354,6 +374,8 @@ class IvyRobot(wpilib.TimedRobot):
     def _mode(self, name: str, pred: Callable[[], bool]) -> Binding:
         binding = self._mode_bindings.get(name)
         if binding is None:
+            if self._ivy_logged_loop is not None:  # replay: the mode the cycle logged
+                pred = self._ivy_logged_loop.mode(name)
             binding = self._mode_bindings[name] = self.scheduler.bind(pred)
         return binding
 
@@ -384,13 +406,24 @@ class IvyRobot(wpilib.TimedRobot):
     def startCompetition(self) -> None:
         self._ivy_scheduler = SyncScheduler(**self._ivy_options)  # type: ignore[arg-type]
         wired = wiring(self._ivy_scheduler.scheduler)
-        wired.defaults_paused = self.isDisabled
+        wired.defaults_paused = self._ivy_disabled
         wired.after_defaults.append(self._disabled_gate)
         try:
-            super().startCompetition()
+            logged = self._ivy_logged_loop  # replay: a replayed log runs its own loop
+            if logged is None or not logged.replay(self._ivy_scheduler):
+                super().startCompetition()
         finally:
             # The loop is over: every command ends, and its end hook stops its motors.
             self._ivy_scheduler.close()
+
+    def _ivy_disabled(self) -> bool:
+        logged = self._ivy_logged_loop  # replay: the mode the cycle logged
+        return self.isDisabled() if logged is None else logged.mode("disabled")()
+
+    def endCompetition(self) -> None:
+        if self._ivy_logged_loop is not None:  # replay: stop the log's loop
+            self._ivy_logged_loop.stop()
+        super().endCompetition()
 
     def robotInit(self) -> None:
         """Robot-wide setup; ``self.scheduler`` exists here. Override it (no ``super()`` needed)."""
@@ -401,7 +434,7 @@ class IvyRobot(wpilib.TimedRobot):
         self.scheduler.tick()
 
     def _disabled_gate(self) -> None:
-        if not self.isDisabled():
+        if not self._ivy_disabled():
             return
         snapshot = self.scheduler.scheduler.snapshot()
         # Waiting runs first, so that ending a holder starts or resumes none of them.

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import types
 import typing
 from collections.abc import Callable
@@ -17,6 +18,11 @@ from dataclasses import dataclass
 from typing import Any, TypeVar, Union
 
 from ivy_async._errors import IvyTypeError
+
+if sys.version_info >= (3, 11):
+    from typing import dataclass_transform
+else:  # pragma: no cover - Python 3.10 (anyio depends on typing_extensions there)
+    from typing_extensions import dataclass_transform
 
 __all__ = ["Leaf", "Schema", "inputs", "is_inputs", "schema_of"]
 
@@ -58,9 +64,10 @@ class Schema:
         return {leaf.name: leaf.type for leaf in self.leaves}
 
     def to_json(self) -> str:
-        return json.dumps({"class": self.cls.__qualname__, "fields": self.fields})
+        return json.dumps({"class": self.cls.__name__, "fields": self.fields})
 
 
+@dataclass_transform()
 def inputs(cls: type[T]) -> type[T]:
     """Make ``cls`` an inputs class: a dataclass whose fields the log records each cycle.
 
@@ -107,13 +114,13 @@ def _build(cls: type, prefix: tuple[str, ...]) -> Schema:
         hints = typing.get_type_hints(cls)
     except Exception as exc:
         raise IvyTypeError(
-            f"replay.inputs({cls.__qualname__}): cannot resolve its field types: {exc}"
+            f"replay.inputs({cls.__name__}): cannot resolve its field types: {exc}"
         ) from exc
     leaves: list[Leaf] = []
     for f in dataclasses.fields(cls):
         hint = hints.get(f.name, f.type)
         path = (*prefix, f.name)
-        where = f"replay.inputs({cls.__qualname__}): field {f.name!r}"
+        where = f"replay.inputs({cls.__name__}): field {f.name!r}"
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise IvyTypeError(f"{where} needs a default value (the hardware layer fills it)")
         if isinstance(hint, type) and is_inputs(hint):

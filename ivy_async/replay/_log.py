@@ -97,9 +97,10 @@ class LogClock:
 
     Within a cycle, `now()` is the cycle's time in both modes. Recording, it wraps the clock
     given to [`record`][ivy_async.replay.record] and `sleep_until` sleeps on it; replaying,
-    `sleep_until` returns at once (the replay runs as fast as the CPU allows) until the log is
-    exhausted, and then waits for good: a periodic scheduler's loop stops ticking after the
-    log's last cycle, while the program leaves its ``async with`` block.
+    `sleep_until` returns at once, so the replay runs as fast as the CPU allows. (For a periodic
+    scheduler that begins the cycles, ``attach(sched, cycle_each_tick=True)``, it waits for good
+    once the log is exhausted: the loop does not tick after the log's last cycle, while the
+    program leaves its ``async with`` block.)
     """
 
     __slots__ = ("_log", "time")
@@ -120,7 +121,8 @@ class LogClock:
         if log.recording:
             await log._inner.sleep_until(deadline)
             return
-        if log._next >= len(log._cycles):
+        if log._next >= len(log._cycles) and log._ticks_cycle:
+            # A periodic scheduler's loop: no tick after the log's last cycle.
             log._set_exhausted()
             await anyio.sleep_forever()
         await anyio.lowlevel.checkpoint()
@@ -284,6 +286,7 @@ class Log:
         self._in_cycle = False
         self._closed = False
         self._done = False  # replaying: the last cycle is over (see wait_exhausted)
+        self._ticks_cycle = False  # a periodic scheduler begins the cycles (attach)
         self._exhausted: anyio.Event | None = None
         # What this log's program did, cycle by cycle (for compare): the first entry is
         # cycle 0's, opened now so that what comes before the first cycle() belongs to it.
@@ -300,8 +303,7 @@ class Log:
         self._metadata: dict[str, str] = {}
         self._ids: dict[Run, int] = {}
         self._next_id = 0
-        self._decisions = 0
-        self._timing = 0
+        self._progress: Callable[[int], None] | None = None  # told each replayed cycle (CLI)
         if writer is not None:
             writer.append(writer.entry(VERSION, "string"), "string", __version__)
 
@@ -392,6 +394,8 @@ class Log:
         if cycle.input_keys is not None:
             self._logged_keys = cycle.input_keys
         self._begin(cycle.time, _micros(cycle.time))
+        if self._progress is not None:
+            self._progress(index + 1)
         return True
 
     def _begin(self, time: float, us: int) -> None:
@@ -480,8 +484,8 @@ class Log:
             found = self._fields[key] = (schema, self._start_inputs(key, schema))
         elif found[0] is not schema:
             raise IvyTypeError(
-                f"Log.inputs({key!r}): logged as {found[0].cls.__qualname__} before, now "
-                f"{schema.cls.__qualname__}; one key, one inputs class"
+                f"Log.inputs({key!r}): logged as {found[0].cls.__name__} before, now "
+                f"{schema.cls.__name__}; one key, one inputs class"
             )
         writer = self._writer
         assert writer is not None
@@ -493,7 +497,7 @@ class Log:
                 value = f.normalize(value)
             except TypeError as exc:
                 raise IvyTypeError(
-                    f"Log.inputs({key!r}): field {f.leaf.name!r} of {schema.cls.__qualname__} "
+                    f"Log.inputs({key!r}): field {f.leaf.name!r} of {schema.cls.__name__} "
                     f"must be {exc}, got {value!r} ({type(value).__name__})"
                 ) from None
             last = f.last
@@ -536,7 +540,7 @@ class Log:
         data = self._data
         assert data is not None
         logged = data.schemas.get(key)
-        name = schema.cls.__qualname__
+        name = schema.cls.__name__
         if logged is None:
             raise ReplayError(f"{self.path}: the log holds no schema for inputs {key!r}")
         recorded: dict[str, str] = logged.get("fields", {})
@@ -693,6 +697,7 @@ class Log:
                     "(period=None); call log.cycle() in your loop instead"
                 )
             undo.append(_first_in_every_tick(inner, self._tick_cycle))
+            self._ticks_cycle = True
 
         def detach() -> None:
             for fn in undo:
@@ -890,6 +895,10 @@ def replay(
     if data.truncated:
         whole = len(data.cycles)
         last = f"cycle {whole - 1} at {data.cycles[-1].time:.3f} s" if whole else "none"
+        if not whole:
+            raise ReplayError(
+                f"{str(file)!r} is truncated before its first whole cycle: nothing to replay"
+            )
         if not partial:
             raise ReplayError(
                 f"{str(file)!r} is truncated: it ends without the record a closed log ends with "

@@ -412,6 +412,8 @@ class IvyRobot(wpilib.TimedRobot):
             logged = self._ivy_logged_loop  # replay: a replayed log runs its own loop
             if logged is None or not logged.replay(self._ivy_scheduler):
                 super().startCompetition()
+            else:  # TimedRobot's loop never ran: stop its notifier (it would hold up simulation)
+                super().endCompetition()
         finally:
             # The loop is over: every command ends, and its end hook stops its motors.
             self._ivy_scheduler.close()

@@ -87,10 +87,17 @@ def _load_module(spec: str) -> Any:
         raise BadRobot(f"{spec}: cannot import it: {exc}") from exc
 
 
+def _ivy_robot() -> type | None:
+    """``IvyRobot``, if the robot's code imported it (a robot module that subclasses it has);
+    this package sits below ``ivy_async.robotpy`` and does not import it itself."""
+    robotpy = sys.modules.get("ivy_async.robotpy")
+    found = getattr(robotpy, "IvyRobot", None)
+    return found if isinstance(found, type) else None
+
+
 def _robot_classes(module: Any) -> list[type]:
-    try:
-        from ivy_async.robotpy import IvyRobot
-    except ImportError:
+    IvyRobot = _ivy_robot()
+    if IvyRobot is None:
         return []
     return [
         obj
@@ -126,14 +133,10 @@ def resolve(target: str) -> Callable[[Log], None]:
     if inspect.iscoroutinefunction(obj):
         program = obj
         return lambda log: _run_program(program, log)
-    if isinstance(obj, type):
-        try:
-            from ivy_async.robotpy import IvyRobot
-        except ImportError as exc:
-            raise BadRobot(f"{target}: replaying an IvyRobot needs RobotPy: {exc}") from exc
-        if issubclass(obj, IvyRobot):
-            robot_class = obj
-            return lambda log: _run_robot(robot_class, log)
+    ivy_robot = _ivy_robot()
+    if isinstance(obj, type) and ivy_robot is not None and issubclass(obj, ivy_robot):
+        robot_class = obj
+        return lambda log: _run_robot(robot_class, log)
     raise BadRobot(
         f"{target}: {obj!r} is neither an IvyRobot subclass nor an async function taking the log"
     )
@@ -150,7 +153,7 @@ def _run_program(program: Callable[[Log], Any], log: Log) -> None:
 
 
 def _run_robot(robot_class: type, log: Log) -> None:
-    from ivy_async.replay._robot import replaying_with
+    from ivy_async.replay._robot import replaying_with  # RobotPy is there: the robot uses it
 
     with replaying_with(log):
         robot = robot_class()

@@ -548,6 +548,53 @@ def _robotpy(s: _Setup) -> Iterator[Row]:
         )
 
 
+@_group("replay")
+def _replay(s: _Setup) -> Iterator[Row]:
+    """ivy_async.replay (benchmarks/bench_replay.py): recording, the log's size and replaying a
+    3-subsystem robot logging 50 input fields and 10 outputs, beside the same loop unlogged."""
+    from .bench_replay import measure as replay_measure
+
+    # (smoke: enough cycles that the recording cost, a difference, stands above the noise)
+    c = replay_measure(500 if s.cfg.smoke else 7500, 1 if s.cfg.smoke else s.cfg.rounds)
+    smoke = s.cfg.smoke
+    yield Row(
+        group="replay",
+        name=f"recording {c.fields} input fields + {c.outputs} outputs: CPU over unlogged",
+        backend="asyncio",
+        value=c.recording_cost_us,
+        unit="µs/cycle",
+        peer="unlogged loop",
+        peer_value=c.unlogged_us,
+        target="<= 100 µs/cycle (process CPU)",
+        limit=None if smoke else 100.0,
+        limit_of="value",
+        note=f"recorded loop {c.recorded_us:.1f} µs/cycle",
+    )
+    yield Row(
+        group="replay",
+        name=f"log size, {c.fields} input fields + {c.outputs} outputs",
+        backend="asyncio",
+        value=c.bytes_per_minute / 1e6,
+        unit="MB/min",
+        target="<= 1 MB per minute of match",
+        limit=None if smoke else 1.0,
+        limit_of="value",
+    )
+    yield Row(
+        group="replay",
+        name=f"replay of {c.cycles} cycles ({c.cycles * 0.02:.0f} s match), 3 subsystems",
+        backend="asyncio",
+        value=c.replay_seconds,
+        unit="s CPU",
+        peer="unlogged loop",
+        peer_value=c.unlogged_seconds,
+        target="<= 0.75 s for 7,500 cycles (>= 200x real time)",
+        limit=None if smoke else 0.75,
+        limit_of="value",
+        note=f"{c.real_time_factor:.0f}x real time",
+    )
+
+
 def select_groups(spec: str | None) -> list[str]:
     """The groups named by ``spec`` (``--only``): comma-separated, each a group's name or the
     start of one, case-insensitive (``busy`` is both busy groups); ``None`` selects every group.

@@ -13,7 +13,6 @@ import json
 import sys
 import types
 import typing
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar, Union
 
@@ -57,6 +56,9 @@ class Schema:
 
     cls: type
     leaves: tuple[Leaf, ...]
+    flat: bool = False
+    """Every leaf a top-level attribute that is not a list, in an object with a ``__dict__``:
+    a replay sets them all with one ``__dict__.update``."""
 
     @property
     def fields(self) -> dict[str, str]:
@@ -89,6 +91,10 @@ def inputs(cls: type[T]) -> type[T]:
     if not dataclasses.is_dataclass(cls):
         cls = dataclass(cls)
     schema = _build(cls, ())
+    flat = "__slots__" not in cls.__dict__ and all(
+        len(leaf.path) == 1 and leaf.sequence is not list for leaf in schema.leaves
+    )
+    schema = Schema(cls, schema.leaves, flat)
     setattr(cls, _MARK, schema)
     return cls
 
@@ -147,32 +153,3 @@ def _leaf(hint: Any, path: tuple[str, ...], where: str) -> Leaf:
         f"{where} has type {hint!r}; inputs fields are bool, int, float, str, list[T] or "
         "tuple[T, ...] of those, or another @replay.inputs class"
     )
-
-
-def getter(leaf: Leaf) -> Callable[[object], Any]:
-    """Reads ``leaf`` from an inputs object."""
-    path = leaf.path
-    if len(path) == 1:
-        name = path[0]
-        return lambda obj: getattr(obj, name)
-
-    def get(obj: object) -> Any:
-        for name in path:
-            obj = getattr(obj, name)
-        return obj
-
-    return get
-
-
-def setter(leaf: Leaf) -> Callable[[object, Any], None]:
-    """Writes ``leaf`` into an inputs object."""
-    *parents, last = leaf.path
-    if not parents:
-        return lambda obj, value: setattr(obj, last, value)
-
-    def set_(obj: object, value: Any) -> None:
-        for name in parents:
-            obj = getattr(obj, name)
-        setattr(obj, last, value)
-
-    return set_

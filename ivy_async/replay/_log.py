@@ -17,6 +17,7 @@ Invariants
 from __future__ import annotations
 
 import math
+import operator
 import os
 import re
 from collections.abc import Callable
@@ -66,7 +67,7 @@ from ._format import (
     entry_metadata,
     read_log,
 )
-from ._inputs import Leaf, Schema, getter, schema_of, setter
+from ._inputs import Leaf, Schema, schema_of
 
 if TYPE_CHECKING:
     from ivy_async._run import Run
@@ -138,19 +139,30 @@ def _micros(seconds: float) -> int:
 class _Field:
     """How one leaf of an inputs key is written: its entry, its appender, its last value."""
 
-    __slots__ = ("append", "entry", "get", "last", "leaf", "normalize", "set")
+    __slots__ = ("append", "entry", "leaf", "normalize")
 
     def __init__(self, leaf: Leaf, entry: int, append: Callable[[int, Any, int], None]) -> None:
         self.leaf = leaf
         self.entry = entry
         self.append = append
-        self.get = getter(leaf)
-        self.set = setter(leaf)
         self.normalize = _NORMALIZE[leaf.type]
-        self.last: Any = _UNSET
 
 
-_UNSET: Any = object()
+class _KeyWriter:
+    """How one inputs key is written: its fields, read all at once, and their last values."""
+
+    __slots__ = ("fields", "last", "read", "schema")
+
+    def __init__(self, schema: Schema, fields: list[_Field]) -> None:
+        self.schema = schema
+        self.fields = fields
+        # One C call reads every field (nested ones by dotted path), as a tuple.
+        names = [".".join(f.leaf.path) for f in fields]
+        getter = operator.attrgetter(*names)
+        self.read: Callable[[object], tuple[Any, ...]] = (
+            getter if len(names) > 1 else (lambda obj: (getter(obj),))
+        )
+        self.last: tuple[Any, ...] | None = None
 
 
 def _scalar(kind: type, name: str) -> Callable[[Any], Any]:
@@ -294,7 +306,7 @@ class Log:
         # Inputs: the keys logged in this cycle, and those of the last cycle that wrote them.
         self._keys_now: dict[str, None] = {}
         self._keys_before: tuple[str, ...] = ()
-        self._fields: dict[str, tuple[Schema, list[_Field]]] = {}
+        self._fields: dict[str, _KeyWriter] = {}
         # Replaying: the recorded value of every input field, carried forward cycle to cycle.
         self._values: dict[str, dict[str, Any]] = {}
         self._logged_keys: tuple[str, ...] = ()
@@ -481,18 +493,29 @@ class Log:
     def _write_inputs(self, key: str, obj: object, schema: Schema) -> None:
         found = self._fields.get(key)
         if found is None:
-            found = self._fields[key] = (schema, self._start_inputs(key, schema))
-        elif found[0] is not schema:
+            found = self._fields[key] = _KeyWriter(schema, self._start_inputs(key, schema))
+        elif found.schema is not schema:
             raise IvyTypeError(
-                f"Log.inputs({key!r}): logged as {found[0].cls.__name__} before, now "
+                f"Log.inputs({key!r}): logged as {found.schema.cls.__name__} before, now "
                 f"{schema.cls.__name__}; one key, one inputs class"
             )
+        values = found.read(obj)
+        last = found.last
+        if values == last:
+            return  # nothing changed (the common case for many keys)
         writer = self._writer
         assert writer is not None
         ts = writer.ts
         size = 0
-        for f in found[1]:
-            value = f.get(obj)
+        kept = list(values)
+        fields = found.fields
+        for i, value in enumerate(values):
+            if last is not None:
+                was = last[i]
+                if value is was or value == was:
+                    kept[i] = was
+                    continue
+            f = fields[i]
             try:
                 value = f.normalize(value)
             except TypeError as exc:
@@ -500,12 +523,16 @@ class Log:
                     f"Log.inputs({key!r}): field {f.leaf.name!r} of {schema.cls.__name__} "
                     f"must be {exc}, got {value!r} ({type(value).__name__})"
                 ) from None
-            last = f.last
-            if last is not _UNSET and (value is last or _same(value, last)):
-                continue
-            f.last = value
-            f.append(f.entry, list(value) if type(value) is tuple else value, ts)
-            size += 8 if not isinstance(value, (str, tuple)) else 8 + 8 * len(value)
+            kept[i] = value
+            if last is not None and _same(value, last[i]):
+                continue  # a list equal to the tuple kept, or NaN again
+            if type(value) is tuple:
+                f.append(f.entry, list(value), ts)
+                size += 8 + 8 * len(value)
+            else:
+                f.append(f.entry, value, ts)
+                size += 8 if type(value) is not str else 8 + len(value)
+        found.last = tuple(kept)
         if size:
             writer.count(size)
 
@@ -531,7 +558,10 @@ class Log:
         if self._checked.get(key) is not schema.cls:
             self._check_schema(key, schema)
             self._checked[key] = schema.cls
-        values = self._values.get(key, {})
+        values = self._values[key]
+        if schema.flat:
+            obj.__dict__.update(values)  # every field a plain attribute: one call
+            return
         for leaf in schema.leaves:
             value = values[leaf.name]
             _set_leaf(obj, leaf, list(value) if leaf.sequence is list else value)
@@ -589,6 +619,11 @@ class Log:
             log.output("Arm/volts", arm.volts)
             log.output("Drive/pose", [pose.x, pose.y, pose.rotation])
         """
+        found = self._outputs.get(key)
+        if found is not None and not self._closed:
+            last = found[2]
+            if value is last or (type(value) is type(last) and value == last):
+                return  # unchanged (the common case)
         where = f"Log.output({key!r})"
         if not isinstance(key, str) or not key or key.startswith("/"):
             raise IvyValueError(
@@ -597,7 +632,6 @@ class Log:
         if self._closed:
             raise IvyError(f"{where}: the log is closed")
         kind, kept = _kind_of(value, where)
-        found = self._outputs.get(key)
         writer = self._writer
         if found is None:
             entry = -1

@@ -113,6 +113,7 @@ nav:
   - Operate:
       - Observability: observability.md
       - Dashboards and logs: dashboards.md
+      - "Replay: every match reproducible": replay.md
   - Porting:
       - From Ivy (Java): porting-from-ivy.md
       - From robotpy commands2: porting-from-commands2.md
@@ -135,6 +136,7 @@ nav:
       - Bindings and gamepads: api/bindings.md
       - Events, traces, live view: api/observability.md
       - Dashboards and data logs: api/nt.md
+      - Replay: api/replay.md
       - Testing helpers: api/testing.md
       - Errors: api/errors.md
   - Contributing:

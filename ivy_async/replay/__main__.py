@@ -14,6 +14,7 @@ import argparse
 import importlib
 import importlib.util
 import inspect
+import logging
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -64,6 +65,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--no-progress", action="store_true", help="no progress bar (shown on long logs)"
+    )
+    parser.add_argument(
+        "--log",
+        dest="log_level",
+        metavar="LEVEL",
+        default="critical",
+        help="also show ivy_async's logging from LEVEL up (default: none; the replay "
+        "reproduces the match's failures, and the comparison already reports them)",
     )
     return parser
 
@@ -187,6 +196,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = _parser().parse_args(argv)
     _BACKEND[0] = args.backend
+    level = logging.getLevelName(args.log_level.upper())
+    if not isinstance(level, int):
+        print(f"error: --log {args.log_level!r} is not a logging level", file=sys.stderr)
+        return BAD
+    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("ivy_async").setLevel(level)
     log_path = Path(args.log)
     out = Path(args.output) if args.output else log_path.with_name(f"{log_path.stem}-replay.wpilog")
     try:

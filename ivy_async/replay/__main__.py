@@ -200,8 +200,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not isinstance(level, int):
         print(f"error: --log {args.log_level!r} is not a logging level", file=sys.stderr)
         return BAD
-    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")
-    logging.getLogger("ivy_async").setLevel(level)
+    ivy_logger = logging.getLogger("ivy_async")
+    was = ivy_logger.level
+    ivy_logger.setLevel(level)
+    try:
+        return _replay_and_compare(args)
+    finally:
+        ivy_logger.setLevel(was)
+
+
+def _replay_and_compare(args: argparse.Namespace) -> int:
     log_path = Path(args.log)
     out = Path(args.output) if args.output else log_path.with_name(f"{log_path.stem}-replay.wpilog")
     try:
@@ -219,7 +227,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return BAD
     if not args.no_progress and log.cycles > LONG_LOG:
-        log._progress = Progress(log.cycles, sys.stderr)
+        log.report_progress(Progress(log.cycles, sys.stderr))
     try:
         with log:
             run(log)
@@ -243,4 +251,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover - exercised through subprocesses in the tests
+    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")
     sys.exit(main())

@@ -18,7 +18,8 @@ from typing import Any
 from ivy_async._errors import IvyTypeError
 
 from ._format import DECISIONS, Cycle, Decision, read_log
-from ._log import Log, _same
+from ._io import same
+from ._log import Log
 
 __all__ = ["Comparison", "Divergence", "compare"]
 
@@ -197,7 +198,7 @@ def _first_divergence(a: list[Cycle], b: list[Cycle], n: int) -> Divergence | No
             for key in sorted(changed):
                 x = out_a.get(key, _MISSING)
                 y = out_b.get(key, _MISSING)
-                if x is _MISSING or y is _MISSING or not _same(x, y):
+                if x is _MISSING or y is _MISSING or not same(x, y):
                     return Divergence(
                         c,
                         ca.time,

@@ -17,9 +17,7 @@ Invariants
 from __future__ import annotations
 
 import math
-import operator
 import os
-import re
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
@@ -30,67 +28,36 @@ import anyio.lowlevel
 
 from ivy_async import __version__
 from ivy_async._clock import Clock, MonotonicClock
-from ivy_async._errors import HookTimeoutError, IvyError, IvyTypeError, IvyValueError
+from ivy_async._errors import IvyError, IvyTypeError, IvyValueError
 from ivy_async._scheduler import Scheduler
-from ivy_async.events import (
-    ClockStep,
-    Ended,
-    Event,
-    Failed,
-    HookFailed,
-    Queued,
-    Rejected,
-    Resumed,
-    Scheduled,
-    Stalled,
-    Started,
-    Suspended,
-    TickOverrun,
-    requirement_label,
-)
+from ivy_async.events import Event
 from ivy_async.sync import SyncScheduler
 
+from ._decisions import WATCHED, DecisionRecorder
 from ._format import (
     DECISIONS,
     INPUT_KEYS,
     METADATA,
     REAL,
     REPLAY,
-    SCHEMA,
     TIMING,
     VERSION,
     Cycle,
-    Decision,
     LogData,
     ReplayError,
     Writer,
     entry_metadata,
     read_log,
 )
-from ._inputs import Leaf, Schema, schema_of
+from ._inputs import schema_of
+from ._io import InputsReader, InputsWriter, same
 
 if TYPE_CHECKING:
-    from ivy_async._run import Run
+    pass
 
 __all__ = ["Log", "LogClock", "record", "replay"]
 
 T = TypeVar("T")
-
-_WATCHED = (
-    Scheduled,
-    Started,
-    Rejected,
-    Queued,
-    Suspended,
-    Resumed,
-    Ended,
-    Failed,
-    HookFailed,
-    TickOverrun,
-    Stalled,
-    ClockStep,
-)
-_ADDRESS = re.compile(r"0x[0-9a-fA-F]{6,}")
 
 
 class LogClock:
@@ -136,78 +103,6 @@ def _micros(seconds: float) -> int:
     return round(seconds * 1e6)
 
 
-class _Field:
-    """How one leaf of an inputs key is written: its entry, its appender, its last value."""
-
-    __slots__ = ("append", "entry", "leaf", "normalize")
-
-    def __init__(self, leaf: Leaf, entry: int, append: Callable[[int, Any, int], None]) -> None:
-        self.leaf = leaf
-        self.entry = entry
-        self.append = append
-        self.normalize = _NORMALIZE[leaf.type]
-
-
-class _KeyWriter:
-    """How one inputs key is written: its fields, read all at once, and their last values."""
-
-    __slots__ = ("fields", "last", "read", "schema")
-
-    def __init__(self, schema: Schema, fields: list[_Field]) -> None:
-        self.schema = schema
-        self.fields = fields
-        # One C call reads every field (nested ones by dotted path), as a tuple.
-        names = [".".join(f.leaf.path) for f in fields]
-        getter = operator.attrgetter(*names)
-        self.read: Callable[[object], tuple[Any, ...]] = (
-            getter if len(names) > 1 else (lambda obj: (getter(obj),))
-        )
-        self.last: tuple[Any, ...] | None = None
-
-
-def _scalar(kind: type, name: str) -> Callable[[Any], Any]:
-    def check(value: Any) -> Any:
-        if type(value) is kind:
-            return value
-        raise TypeError(name)
-
-    return check
-
-
-def _double(value: Any) -> Any:
-    kind = type(value)
-    if kind is float:
-        return value
-    if kind is int:
-        return float(value)
-    raise TypeError("float")
-
-
-def _array(item: Callable[[Any], Any], name: str) -> Callable[[Any], Any]:
-    def check(value: Any) -> Any:
-        if not isinstance(value, (list, tuple)):
-            raise TypeError(name)
-        return tuple([item(v) for v in value])
-
-    return check
-
-
-_NORMALIZE: dict[str, Callable[[Any], Any]] = {
-    "boolean": _scalar(bool, "bool"),
-    "int64": _scalar(int, "int"),
-    "double": _double,
-    "string": _scalar(str, "str"),
-}
-_NORMALIZE.update({f"{t}[]": _array(fn, f"a list of {t}") for t, fn in list(_NORMALIZE.items())})
-
-
-def _same(a: Any, b: Any) -> bool:
-    """Equal, counting NaN equal to NaN (a NaN sensor is not a change every cycle)."""
-    if a == b:
-        return True
-    return isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
-
-
 def _kind_of(value: Any, where: str) -> tuple[str, Any]:
     """The WPILOG type of an output value, and the value as it is kept."""
     kind = type(value)
@@ -236,19 +131,184 @@ def _kind_of(value: Any, where: str) -> tuple[str, Any]:
     )
 
 
-def _shared(run: Run | None, other: Run | None) -> str:
-    if run is None or other is None:
-        return ""
-    return ", ".join(sorted(requirement_label(r) for r in run.requires & other.requires))
+class _Writing:
+    """What a `Log` writes besides the inputs: outputs, metadata and the scheduler's decisions.
+
+    A base of `Log` (the state is declared here and set by ``Log.__init__``), kept apart so that
+    each class reads in one sitting.
+    """
+
+    _closed: bool
+    _writer: Writer | None
+    _table: str
+    _stream: list[Cycle]
+    _clock: LogClock
+    _outputs: dict[str, tuple[int, str, Any]]
+    _metadata: dict[str, str]
+    _decider: DecisionRecorder
+    _ticks_cycle: bool
+
+    def cycle(self) -> bool:
+        raise NotImplementedError
+
+    # -- outputs and metadata ------------------------------------------------------------------
+
+    def output(self, key: str, value: object) -> None:
+        """Record one of the robot's outputs (a motor voltage, a pose as floats) in this cycle.
+
+        Written under ``RealOutputs/<key>`` when recording and ``ReplayOutputs/<key>`` when
+        replaying, only when it changed; [`compare`][ivy_async.replay.compare] compares them.
+
+            log.output("Arm/volts", arm.volts)
+            log.output("Drive/pose", [pose.x, pose.y, pose.rotation])
+        """
+        found = self._outputs.get(key)
+        if found is not None and not self._closed:
+            last = found[2]
+            if value is last or (type(value) is type(last) and value == last):
+                return  # unchanged (the common case)
+        where = f"Log.output({key!r})"
+        if not isinstance(key, str) or not key or key.startswith("/"):
+            raise IvyValueError(
+                f"Log.output: the key must be a non-empty string not starting with '/', got {key!r}"
+            )
+        if self._closed:
+            raise IvyError(f"{where}: the log is closed")
+        kind, kept = _kind_of(value, where)
+        writer = self._writer
+        if found is None:
+            entry = -1
+            if writer is not None:
+                meta = entry_metadata(ivy="output", key=key, table=self._table)
+                entry = writer.entry(f"/{self._table}/{key}", kind, meta)
+        else:
+            entry, was, last = found
+            if kind != was:
+                if was == "double" and kind == "int64":
+                    kind, kept = "double", float(kept)
+                elif was == "double[]" and kind == "int64[]":
+                    kind, kept = "double[]", tuple(float(v) for v in kept)
+                else:
+                    raise IvyTypeError(
+                        f"{where}: was {was}, now {kind} ({value!r}); one key, one type"
+                    )
+            if same(kept, last):
+                return
+        self._outputs[key] = (entry, kind, kept)
+        self._stream[-1].outputs.append((key, kept))
+        if writer is not None:
+            writer.append(entry, kind, list(kept) if type(kept) is tuple else kept)
+
+    def metadata(self, key: str, value: str) -> None:
+        """Record a string about the whole match, once per key (git sha, event, match number).
+
+        log.metadata("git_sha", "3f2c1ab")
+        log.metadata("match", "Q42")
+        """
+        if not isinstance(key, str) or not key:
+            raise IvyValueError(f"Log.metadata: the key must be a non-empty string, got {key!r}")
+        if not isinstance(value, str):
+            raise IvyTypeError(
+                f"Log.metadata({key!r}): metadata values are strings, got {value!r} "
+                f"({type(value).__name__})"
+            )
+        if key in self._metadata:
+            if self._metadata[key] == value:
+                return
+            raise IvyValueError(
+                f"Log.metadata({key!r}): already recorded as {self._metadata[key]!r}; metadata "
+                f"is written once (not {value!r})"
+            )
+        if self._closed:
+            raise IvyError(f"Log.metadata({key!r}): the log is closed")
+        self._metadata[key] = value
+        writer = self._writer
+        if writer is not None:
+            table = METADATA[self._table]
+            meta = entry_metadata(ivy="metadata", key=key)
+            writer.append(writer.entry(f"/{table}/{key}", "string", meta), "string", value)
+
+    # -- decisions ------------------------------------------------------------------------------
+
+    def attach(
+        self, scheduler: Scheduler | SyncScheduler, *, cycle_each_tick: bool = False
+    ) -> Callable[[], None]:
+        """Record every decision ``scheduler`` makes, from now on, in the current cycle.
+
+        Scheduled, started, suspended, resumed, queued, rejected, ended, failed: each with the
+        run's id (stable from one run of the program to the next), its command's name, the run
+        that caused it and the requirements involved. Reports that depend on timing (tick
+        overruns, stalls, clock steps, hook timeouts) go apart and are never compared.
+
+        ``cycle_each_tick=True`` (a periodic scheduler): the scheduler's own loop begins a cycle
+        at the start of each tick, before subsystems' ``periodic()`` and the bindings, so read
+        inputs there. Replaying, its loop stops after the last cycle; leave the block once
+        ``await log.wait_exhausted()`` returns:
+
+            async with Scheduler(period=0.02, clock=log.clock) as sched:
+                log.attach(sched, cycle_each_tick=True)
+                Arm(log).register(sched)          # its periodic() calls log.inputs("Arm", ...)
+                await log.wait_exhausted()        # replaying (recording: until the match ends)
+
+        Returns a function that detaches the log.
+        """
+        if isinstance(scheduler, SyncScheduler):
+            inner = scheduler.scheduler
+        elif isinstance(scheduler, Scheduler):
+            inner = scheduler
+        else:
+            raise IvyTypeError(
+                f"Log.attach: expected a Scheduler or a SyncScheduler, got {scheduler!r} "
+                f"({type(scheduler).__name__})"
+            )
+        if inner.clock is not self._clock:
+            raise IvyValueError(
+                f"Log.attach: {inner!r} reads {inner.clock!r}, not this log's clock; make it "
+                "with clock=log.clock so that every decision reads a logged time"
+            )
+        undo = [scheduler.events.subscribe(self._on_event, *WATCHED)]
+        if cycle_each_tick:
+            if inner.period is None:
+                raise IvyValueError(
+                    "Log.attach(cycle_each_tick=True): the scheduler is ticked by hand "
+                    "(period=None); call log.cycle() in your loop instead"
+                )
+            undo.append(_first_in_every_tick(inner, self._tick_cycle))
+            self._ticks_cycle = True
+
+        def detach() -> None:
+            for fn in undo:
+                fn()
+
+        return detach
+
+    def _tick_cycle(self) -> None:
+        if not self._closed:
+            self.cycle()
+
+    def _on_event(self, event: Event) -> None:
+        if self._closed:
+            return
+        decision = self._decider.decide(event)
+        if isinstance(decision, str):
+            self._write_timing(decision)
+            return
+        self._stream[-1].decisions.append(decision)
+        writer = self._writer
+        if writer is not None:
+            meta = entry_metadata(ivy="decisions", table=self._table)
+            entry = writer.entry(f"/{self._table}/{DECISIONS}", "string", meta)
+            writer.append(entry, "string", decision.to_json())
+
+    def _write_timing(self, text: str) -> None:
+        self._stream[-1].timing.append(text)
+        writer = self._writer
+        if writer is not None:
+            meta = entry_metadata(ivy="timing", table=self._table)
+            writer.append(writer.entry(f"/{self._table}/{TIMING}", "string", meta), "string", text)
 
 
-def _error_text(exc: BaseException | None) -> str:
-    if exc is None:
-        return "?"
-    return _ADDRESS.sub("0x…", f"{type(exc).__name__}: {exc}")
-
-
-class Log:
+class Log(_Writing):
     """A match log, recording or replaying; made by [`record`][ivy_async.replay.record] and
     [`replay`][ivy_async.replay.replay]. The same robot code runs in both modes:
 
@@ -306,15 +366,11 @@ class Log:
         # Inputs: the keys logged in this cycle, and those of the last cycle that wrote them.
         self._keys_now: dict[str, None] = {}
         self._keys_before: tuple[str, ...] = ()
-        self._fields: dict[str, _KeyWriter] = {}
-        # Replaying: the recorded value of every input field, carried forward cycle to cycle.
-        self._values: dict[str, dict[str, Any]] = {}
-        self._logged_keys: tuple[str, ...] = ()
-        self._checked: dict[str, type] = {}
+        self._writes = InputsWriter(writer) if writer is not None else None
+        self._reads = InputsReader(data, path) if data is not None else None
         self._outputs: dict[str, tuple[int, str, Any]] = {}
         self._metadata: dict[str, str] = {}
-        self._ids: dict[Run, int] = {}
-        self._next_id = 0
+        self._decider = DecisionRecorder()
         self._progress: Callable[[int], None] | None = None  # told each replayed cycle (CLI)
         if writer is not None:
             writer.append(writer.entry(VERSION, "string"), "string", __version__)
@@ -397,14 +453,8 @@ class Log:
             return False
         self._next = index + 1
         cycle = self._cycles[index]
-        values = self._values
-        for key, name, value in cycle.inputs:
-            found = values.get(key)
-            if found is None:
-                found = values[key] = {}
-            found[name] = value
-        if cycle.input_keys is not None:
-            self._logged_keys = cycle.input_keys
+        assert self._reads is not None
+        self._reads.load(cycle)
         self._begin(cycle.time, _micros(cycle.time))
         if self._progress is not None:
             self._progress(index + 1)
@@ -432,6 +482,11 @@ class Log:
             writer = self._writer
             if writer is not None:
                 writer.append(writer.entry(INPUT_KEYS, "string[]"), "string[]", list(keys))
+
+    def report_progress(self, fn: Callable[[int], None] | None) -> None:
+        """Replaying: call ``fn(cycles_begun)`` after each cycle begins (a progress bar;
+        ``python -m ivy_async.replay`` draws one on long logs); None stops it."""
+        self._progress = fn
 
     async def wait_exhausted(self) -> None:
         """Replaying: return once the last recorded cycle is over.
@@ -484,337 +539,11 @@ class Log:
                 f"{where}: logged twice in cycle {self._cycle}; log each key once per cycle"
             )
         self._keys_now[key] = None
-        if not self.recording:
-            self._replay_inputs(key, obj, schema)
-        if self._writer is not None:
-            self._write_inputs(key, obj, schema)
+        if self._reads is not None:
+            self._reads.apply(key, obj, schema, self._cycle, self.time)
+        if self._writes is not None:
+            self._writes.write(key, obj, schema)
         return obj
-
-    def _write_inputs(self, key: str, obj: object, schema: Schema) -> None:
-        found = self._fields.get(key)
-        if found is None:
-            found = self._fields[key] = _KeyWriter(schema, self._start_inputs(key, schema))
-        elif found.schema is not schema:
-            raise IvyTypeError(
-                f"Log.inputs({key!r}): logged as {found.schema.cls.__name__} before, now "
-                f"{schema.cls.__name__}; one key, one inputs class"
-            )
-        values = found.read(obj)
-        last = found.last
-        if values == last:
-            return  # nothing changed (the common case for many keys)
-        writer = self._writer
-        assert writer is not None
-        ts = writer.ts
-        size = 0
-        kept = list(values)
-        fields = found.fields
-        for i, value in enumerate(values):
-            if last is not None:
-                was = last[i]
-                if value is was or value == was:
-                    kept[i] = was
-                    continue
-            f = fields[i]
-            try:
-                value = f.normalize(value)
-            except TypeError as exc:
-                raise IvyTypeError(
-                    f"Log.inputs({key!r}): field {f.leaf.name!r} of {schema.cls.__name__} "
-                    f"must be {exc}, got {value!r} ({type(value).__name__})"
-                ) from None
-            kept[i] = value
-            if last is not None and _same(value, last[i]):
-                continue  # a list equal to the tuple kept, or NaN again
-            if type(value) is tuple:
-                f.append(f.entry, list(value), ts)
-                size += 8 + 8 * len(value)
-            else:
-                f.append(f.entry, value, ts)
-                size += 8 if type(value) is not str else 8 + len(value)
-        found.last = tuple(kept)
-        if size:
-            writer.count(size)
-
-    def _start_inputs(self, key: str, schema: Schema) -> list[_Field]:
-        writer = self._writer
-        assert writer is not None
-        writer.append(writer.entry(SCHEMA + key, "string"), "string", schema.to_json())
-        fields = []
-        for leaf in schema.leaves:
-            meta = entry_metadata(ivy="input", key=key, field=leaf.name)
-            entry = writer.entry(f"/{key}/{leaf.name}", leaf.type, meta)
-            fields.append(_Field(leaf, entry, writer.appender(leaf.type)))
-        return fields
-
-    def _replay_inputs(self, key: str, obj: object, schema: Schema) -> None:
-        if key not in self._logged_keys:
-            have = ", ".join(repr(k) for k in self._logged_keys) or "none"
-            raise ReplayError(
-                f"{self.path}: the code asks for inputs {key!r} in cycle {self._cycle} "
-                f"(t = {self.time:.6f} s), which the log lacks there; the keys logged in that "
-                f"cycle: {have}"
-            )
-        if self._checked.get(key) is not schema.cls:
-            self._check_schema(key, schema)
-            self._checked[key] = schema.cls
-        values = self._values[key]
-        if schema.flat:
-            obj.__dict__.update(values)  # every field a plain attribute: one call
-            return
-        for leaf in schema.leaves:
-            value = values[leaf.name]
-            _set_leaf(obj, leaf, list(value) if leaf.sequence is list else value)
-
-    def _check_schema(self, key: str, schema: Schema) -> None:
-        data = self._data
-        assert data is not None
-        logged = data.schemas.get(key)
-        name = schema.cls.__name__
-        if logged is None:
-            raise ReplayError(f"{self.path}: the log holds no schema for inputs {key!r}")
-        recorded: dict[str, str] = logged.get("fields", {})
-        mine = schema.fields
-        if recorded != mine:
-            missing = [f for f in recorded if f not in mine]
-            extra = [f for f in mine if f not in recorded]
-            changed = [
-                f"{f} ({recorded[f]} in the log, {mine[f]} in {name})"
-                for f in mine
-                if f in recorded and recorded[f] != mine[f]
-            ]
-            parts = []
-            if missing:
-                parts.append("logged but not in the class: " + ", ".join(missing))
-            if extra:
-                parts.append("in the class but not logged: " + ", ".join(extra))
-            if changed:
-                parts.append("of another type: " + ", ".join(changed))
-            raise ReplayError(
-                f"{self.path}: inputs {key!r} were logged as {logged.get('class', '?')} with "
-                f"other fields than {name} has now: {'; '.join(parts)}"
-            )
-        values = self._values.get(key, {})
-        for leaf in schema.leaves:
-            logged_type = data.input_types.get((key, leaf.name))
-            if logged_type is not None and logged_type != leaf.type:
-                raise ReplayError(
-                    f"{self.path}: field {key}/{leaf.name} is {logged_type} in the log, but "
-                    f"{leaf.type} in {name}"
-                )
-            if leaf.name not in values:
-                raise ReplayError(
-                    f"{self.path}: field {key}/{leaf.name} has no value in the log up to cycle "
-                    f"{self._cycle}"
-                )
-
-    # -- outputs and metadata ------------------------------------------------------------------
-
-    def output(self, key: str, value: object) -> None:
-        """Record one of the robot's outputs (a motor voltage, a pose as floats) in this cycle.
-
-        Written under ``RealOutputs/<key>`` when recording and ``ReplayOutputs/<key>`` when
-        replaying, only when it changed; [`compare`][ivy_async.replay.compare] compares them.
-
-            log.output("Arm/volts", arm.volts)
-            log.output("Drive/pose", [pose.x, pose.y, pose.rotation])
-        """
-        found = self._outputs.get(key)
-        if found is not None and not self._closed:
-            last = found[2]
-            if value is last or (type(value) is type(last) and value == last):
-                return  # unchanged (the common case)
-        where = f"Log.output({key!r})"
-        if not isinstance(key, str) or not key or key.startswith("/"):
-            raise IvyValueError(
-                f"Log.output: the key must be a non-empty string not starting with '/', got {key!r}"
-            )
-        if self._closed:
-            raise IvyError(f"{where}: the log is closed")
-        kind, kept = _kind_of(value, where)
-        writer = self._writer
-        if found is None:
-            entry = -1
-            if writer is not None:
-                meta = entry_metadata(ivy="output", key=key, table=self._table)
-                entry = writer.entry(f"/{self._table}/{key}", kind, meta)
-        else:
-            entry, was, last = found
-            if kind != was:
-                if was == "double" and kind == "int64":
-                    kind, kept = "double", float(kept)
-                elif was == "double[]" and kind == "int64[]":
-                    kind, kept = "double[]", tuple(float(v) for v in kept)
-                else:
-                    raise IvyTypeError(
-                        f"{where}: was {was}, now {kind} ({value!r}); one key, one type"
-                    )
-            if _same(kept, last):
-                return
-        self._outputs[key] = (entry, kind, kept)
-        self._stream[-1].outputs.append((key, kept))
-        if writer is not None:
-            writer.append(entry, kind, list(kept) if type(kept) is tuple else kept)
-
-    def metadata(self, key: str, value: str) -> None:
-        """Record a string about the whole match, once per key (git sha, event, match number).
-
-        log.metadata("git_sha", "3f2c1ab")
-        log.metadata("match", "Q42")
-        """
-        if not isinstance(key, str) or not key:
-            raise IvyValueError(f"Log.metadata: the key must be a non-empty string, got {key!r}")
-        if not isinstance(value, str):
-            raise IvyTypeError(
-                f"Log.metadata({key!r}): metadata values are strings, got {value!r} "
-                f"({type(value).__name__})"
-            )
-        if key in self._metadata:
-            if self._metadata[key] == value:
-                return
-            raise IvyValueError(
-                f"Log.metadata({key!r}): already recorded as {self._metadata[key]!r}; metadata "
-                f"is written once (not {value!r})"
-            )
-        if self._closed:
-            raise IvyError(f"Log.metadata({key!r}): the log is closed")
-        self._metadata[key] = value
-        writer = self._writer
-        if writer is not None:
-            table = METADATA[self._table]
-            meta = entry_metadata(ivy="metadata", key=key)
-            writer.append(writer.entry(f"/{table}/{key}", "string", meta), "string", value)
-
-    # -- decisions ------------------------------------------------------------------------------
-
-    def attach(
-        self, scheduler: Scheduler | SyncScheduler, *, cycle_each_tick: bool = False
-    ) -> Callable[[], None]:
-        """Record every decision ``scheduler`` makes, from now on, in the current cycle.
-
-        Scheduled, started, suspended, resumed, queued, rejected, ended, failed: each with the
-        run's id (stable from one run of the program to the next), its command's name, the run
-        that caused it and the requirements involved. Reports that depend on timing (tick
-        overruns, stalls, clock steps, hook timeouts) go apart and are never compared.
-
-        ``cycle_each_tick=True`` (a periodic scheduler): the scheduler's own loop begins a cycle
-        at the start of each tick, before subsystems' ``periodic()`` and the bindings, so read
-        inputs there. Replaying, its loop stops after the last cycle; leave the block once
-        ``await log.wait_exhausted()`` returns:
-
-            async with Scheduler(period=0.02, clock=log.clock) as sched:
-                log.attach(sched, cycle_each_tick=True)
-                Arm(log).register(sched)          # its periodic() calls log.inputs("Arm", ...)
-                await log.wait_exhausted()        # replaying (recording: until the match ends)
-
-        Returns a function that detaches the log.
-        """
-        if isinstance(scheduler, SyncScheduler):
-            inner = scheduler.scheduler
-        elif isinstance(scheduler, Scheduler):
-            inner = scheduler
-        else:
-            raise IvyTypeError(
-                f"Log.attach: expected a Scheduler or a SyncScheduler, got {scheduler!r} "
-                f"({type(scheduler).__name__})"
-            )
-        if inner.clock is not self._clock:
-            raise IvyValueError(
-                f"Log.attach: {inner!r} reads {inner.clock!r}, not this log's clock; make it "
-                "with clock=log.clock so that every decision reads a logged time"
-            )
-        undo = [scheduler.events.subscribe(self._on_event, *_WATCHED)]
-        if cycle_each_tick:
-            if inner.period is None:
-                raise IvyValueError(
-                    "Log.attach(cycle_each_tick=True): the scheduler is ticked by hand "
-                    "(period=None); call log.cycle() in your loop instead"
-                )
-            undo.append(_first_in_every_tick(inner, self._tick_cycle))
-            self._ticks_cycle = True
-
-        def detach() -> None:
-            for fn in undo:
-                fn()
-
-        return detach
-
-    def _tick_cycle(self) -> None:
-        if not self._closed:
-            self.cycle()
-
-    def _id(self, run: Run | None) -> int | None:
-        if run is None:
-            return None
-        found = self._ids.get(run)
-        if found is None:
-            found = self._ids[run] = self._next_id
-            self._next_id += 1
-        return found
-
-    def _on_event(self, event: Event) -> None:
-        if self._closed:
-            return
-        kind = type(event)
-        run = event.run
-        if kind is TickOverrun or kind is Stalled or kind is ClockStep:
-            self._write_timing(str(event))
-            return
-        if kind is HookFailed and isinstance(getattr(event, "exception", None), HookTimeoutError):
-            self._write_timing(str(event))
-            return
-        rid = self._id(run)
-        assert rid is not None
-        assert run is not None
-        name = run.command.name
-        if kind is Started:
-            labels = ", ".join(sorted(requirement_label(r) for r in run.requires))
-            decision = Decision("started", rid, name, requirements=labels)
-        elif kind is Queued or kind is Suspended or kind is Rejected:
-            cause: Run | None = getattr(event, "behind" if kind is Queued else "by")
-            decision = Decision(
-                kind.__name__.lower(),
-                rid,
-                name,
-                self._id(cause),
-                cause.command.name if cause is not None else "",
-                _shared(run, cause),
-            )
-            if kind is Rejected:
-                self._ids.pop(run, None)
-        elif kind is Ended:
-            by: Run | None = event.by  # type: ignore[attr-defined]
-            decision = Decision(
-                "ended",
-                rid,
-                name,
-                self._id(by),
-                by.command.name if by is not None else "",
-                _shared(run, by),
-                event.state.name.lower(),  # type: ignore[attr-defined]
-            )
-            self._ids.pop(run, None)
-        elif kind is Failed:
-            decision = Decision("failed", rid, name, detail=_error_text(event.exception))  # type: ignore[attr-defined]
-        elif kind is HookFailed:
-            what = event.what  # type: ignore[attr-defined]
-            detail = f"{what}: {_error_text(event.exception)}"  # type: ignore[attr-defined]
-            decision = Decision("hook failed", rid, name, detail=detail)
-        else:
-            decision = Decision(kind.__name__.lower(), rid, name)
-        self._stream[-1].decisions.append(decision)
-        writer = self._writer
-        if writer is not None:
-            meta = entry_metadata(ivy="decisions", table=self._table)
-            entry = writer.entry(f"/{self._table}/{DECISIONS}", "string", meta)
-            writer.append(entry, "string", decision.to_json())
-
-    def _write_timing(self, text: str) -> None:
-        self._stream[-1].timing.append(text)
-        writer = self._writer
-        if writer is not None:
-            meta = entry_metadata(ivy="timing", table=self._table)
-            writer.append(writer.entry(f"/{self._table}/{TIMING}", "string", meta), "string", text)
 
     # -- closing ----------------------------------------------------------------------------------
 
@@ -844,13 +573,6 @@ class Log:
     def __repr__(self) -> str:
         state = "closed" if self._closed else f"cycle {self._cycle}"
         return f"<Log {self.mode} {str(self.path)!r} {state}>"
-
-
-def _set_leaf(obj: object, leaf: Leaf, value: Any) -> None:
-    *parents, last = leaf.path
-    for name in parents:
-        obj = getattr(obj, name)
-    setattr(obj, last, value)
 
 
 def _first_in_every_tick(sched: Scheduler, fn: Callable[[], None]) -> Callable[[], None]:

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 from ivy_async._errors import IvyTypeError
 
-from ._compare import Comparison
+from ._compare import Comparison, Divergence
 from ._format import Cycle, read_log
 from ._log import Log
 
@@ -111,76 +112,20 @@ def draw_timeline(
         requirements.update(dict.fromkeys(rows))
     start = min((c[0].time for _, c in tracks if c), default=0.0)
     end = max((e for _, _, _, e in drawn), default=start) - start
-    labels: list[str] = []
-    colors: dict[str, str] = {}
     n = len(requirements) * len(drawn)
     fig, ax = plt.subplots(figsize=(11, 1.4 + 0.45 * max(1, n)))
     try:
-        y = n
-        for requirement in requirements:
-            for label, _, bars, _ in drawn:
-                y -= 1
-                labels.append(f"{requirement} ({label})" if label else requirement)
-                for row, command, since, until, how in bars:
-                    if row != requirement:
-                        continue
-                    color = colors.setdefault(command, _PALETTE[len(colors) % len(_PALETTE)])
-                    width = max(until - since, 0.02)
-                    hatch = "//" if how == "failed" else None
-                    ax.barh(
-                        y,
-                        width,
-                        left=since - start,
-                        height=0.8,
-                        color=color,
-                        edgecolor="white",
-                        hatch=hatch,
-                        zorder=2,
-                    )
-                    if width > 0.5:
-                        ax.text(
-                            since - start + 0.04,
-                            y,
-                            command,
-                            va="center",
-                            fontsize=7,
-                            color="white",
-                            zorder=3,
-                            clip_on=True,
-                        )
-        ax.set_yticks(range(n - 1, -1, -1), labels, fontsize=8)
-        ax.set_ylim(-0.6, n - 0.4)
+        colors = _draw_rows(ax, list(requirements), drawn, start)
         ax.set_xlim(0, max(end, 0.1))
         ax.set_xlabel("match time (s)")
         d = comparison.divergence if comparison is not None else None
         if d is not None:
-            x = d.time - start
-            ax.axvspan(x, max(end, x + 0.01), color="0.3", alpha=0.18, zorder=4)
-            ax.axvline(x, color="#d62728", linewidth=2, zorder=5)
-            what = "a decision" if d.key.endswith("Decisions") else repr(d.key)
-            ax.annotate(
-                f"first divergence: cycle {d.cycle}, t = {d.time - start:.2f} s, {what}\n"
-                "(shaded: outside the replay bubble)",
-                xy=(x, n - 0.4),
-                xytext=(4, -4),
-                textcoords="offset points",
-                va="top",
-                fontsize=8,
-                color="#d62728",
-                zorder=6,
-                bbox={"boxstyle": "round", "fc": "white", "ec": "#d62728", "alpha": 0.9},
-            )
+            _mark(ax, d, start, end, n)
         from matplotlib.patches import Patch
 
         handles = [Patch(color=c, label=command) for command, c in colors.items()]
         if handles:
-            ax.legend(
-                handles=handles,
-                loc="upper left",
-                bbox_to_anchor=(1.01, 1.0),
-                fontsize=8,
-                frameon=False,
-            )
+            ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         ax.set_title(title or f"{Path(name).name}: who held each subsystem", fontsize=10)
         fig.tight_layout()
         target = Path(path).resolve()
@@ -188,3 +133,70 @@ def draw_timeline(
     finally:
         plt.close(fig)
     return target
+
+
+_Drawn = tuple[str, list[str], list[tuple[str, str, float, float, str]], float]
+
+
+def _draw_rows(
+    ax: Any, requirements: list[str], drawn: list[_Drawn], start: float
+) -> dict[str, str]:
+    """One row per requirement and track, top to bottom; returns each command's colour."""
+    colors: dict[str, str] = {}
+    labels: list[str] = []
+    n = len(requirements) * len(drawn)
+    y = n
+    for requirement in requirements:
+        for label, _, bars, _ in drawn:
+            y -= 1
+            labels.append(f"{requirement} ({label})" if label else requirement)
+            for row, command, since, until, how in bars:
+                if row != requirement:
+                    continue
+                color = colors.setdefault(command, _PALETTE[len(colors) % len(_PALETTE)])
+                width = max(until - since, 0.02)
+                hatch = "//" if how == "failed" else None
+                ax.barh(
+                    y,
+                    width,
+                    left=since - start,
+                    height=0.8,
+                    color=color,
+                    edgecolor="white",
+                    hatch=hatch,
+                    zorder=2,
+                )
+                if width > 0.5:
+                    ax.text(
+                        since - start + 0.04,
+                        y,
+                        command,
+                        va="center",
+                        fontsize=7,
+                        color="white",
+                        zorder=3,
+                        clip_on=True,
+                    )
+    ax.set_yticks(range(n - 1, -1, -1), labels, fontsize=8)
+    ax.set_ylim(-0.6, n - 0.4)
+    return colors
+
+
+def _mark(ax: Any, d: Divergence, start: float, end: float, rows: int) -> None:
+    """The first divergence: a red line, and the rest of the match shaded."""
+    x = d.time - start
+    ax.axvspan(x, max(end, x + 0.01), color="0.3", alpha=0.18, zorder=4)
+    ax.axvline(x, color="#d62728", linewidth=2, zorder=5)
+    what = "a decision" if d.key.endswith("Decisions") else repr(d.key)
+    ax.annotate(
+        f"first divergence: cycle {d.cycle}, t = {d.time - start:.2f} s, {what}\n"
+        "(shaded: outside the replay bubble)",
+        xy=(x, rows - 0.4),
+        xytext=(4, -4),
+        textcoords="offset points",
+        va="top",
+        fontsize=8,
+        color="#d62728",
+        zorder=6,
+        bbox={"boxstyle": "round", "fc": "white", "ec": "#d62728", "alpha": 0.9},
+    )

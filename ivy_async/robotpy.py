@@ -35,7 +35,7 @@ import logging
 import os
 import weakref
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 try:
     import commands2
@@ -60,7 +60,11 @@ from ._run import Run
 from ._scheduler import Scheduler
 from ._validate import on_behalf_of, pass_through_frames_of, user_location
 from .gamepad import Gamepad
+from .replay import _robot as _logged
 from .sync import SyncScheduler, robot_scheduler, robot_tick, start_robot_scheduler
+
+if TYPE_CHECKING:
+    from .replay import Log
 
 __all__ = (
     "FPGAClock",
@@ -557,6 +561,14 @@ class IvyRobot(wpilib.TimedRobot):
     scheduler and everything it wired reach back to the robot only weakly: a finished robot is
     freed, with its subsystems and their hardware handles (the next test's robot can open the
     same channels).
+
+    ``log``: a [`replay.record`][ivy_async.replay.record] or
+    [`replay.replay`][ivy_async.replay.replay] log. The robot then runs its loop itself (as
+    AdvantageKit's ``LoggedRobot`` does): ``log.cycle()`` at the top of every loop, before any
+    of your code; the driver station's state and joysticks logged as the inputs
+    ``DriverStation`` (replaying: fed back to WPILib's simulated driver station); the scheduler
+    on ``log.clock`` with every decision in the log. Replaying, the loop runs the log's cycles
+    as fast as it can and returns at its end. ``addPeriodic`` callbacks do not run in that loop.
     """
 
     uses_commands2: ClassVar[bool] = True
@@ -574,8 +586,15 @@ class IvyRobot(wpilib.TimedRobot):
         clock: Clock | None = None,
         hook_timeout: float = 1.0,
         propagate_failures: bool = False,
+        log: Log | None = None,
     ) -> None:
         super().__init__(period)
+        # -- replay: the log given, or the one `python -m ivy_async.replay` replays.
+        self._ivy_log = _logged.log_for_robot(log, clock)
+        self._ivy_logged_loop: _logged.LoggedLoop | None = None
+        if self._ivy_log is not None:
+            clock = self._ivy_log.clock
+            self._ivy_logged_loop = _logged.LoggedLoop(self, self._ivy_log)
         self._ivy_options: dict[str, object] = {
             "clock": clock if clock is not None else FPGAClock(),
             "hook_timeout": hook_timeout,
@@ -592,9 +611,15 @@ class IvyRobot(wpilib.TimedRobot):
         # cannot see through, so a strong one would keep a finished robot alive for ever.
         me = weakref.ref(self)
         wired = wiring(sched.scheduler)
-        wired.defaults_paused = wpilib.DriverStation.isDisabled
+        if self._ivy_logged_loop is None:
+            wired.defaults_paused = wpilib.DriverStation.isDisabled
+        else:  # replay: the mode the cycle logged
+            wired.defaults_paused = self._ivy_logged_loop.mode("disabled")
         wired.after_defaults.append(_weakly(me, IvyRobot._disabled_gate))
-        self.addPeriodic(_weakly(me, IvyRobot._ivy_loop), period, self.scheduler_offset)
+        if self._ivy_logged_loop is None:
+            self.addPeriodic(_weakly(me, IvyRobot._ivy_loop), period, self.scheduler_offset)
+        else:
+            self._ivy_logged_loop.plug(_weakly(me, IvyRobot._ivy_loop))
         _enter_home(me)
 
     @property
@@ -611,6 +636,8 @@ class IvyRobot(wpilib.TimedRobot):
     def _mode(self, name: str, pred: Callable[[], bool]) -> Binding:
         binding = self._mode_bindings.get(name)
         if binding is None:
+            if self._ivy_logged_loop is not None:  # replay: the mode the cycle logged
+                pred = self._ivy_logged_loop.mode(name)
             binding = self._mode_bindings[name] = self.scheduler.bind(pred)
         return binding
 
@@ -645,11 +672,24 @@ class IvyRobot(wpilib.TimedRobot):
         if self._claims is not None:
             self._claims.watch()  # before robotInit: what it schedules in commands2 is seen
         try:
-            super().startCompetition()
+            logged = self._ivy_logged_loop  # replay: a replayed log runs its own loop
+            if logged is None or not logged.replay(self._ivy_scheduler):
+                super().startCompetition()
+            else:  # TimedRobot's loop never ran: stop its notifier (it would hold up simulation)
+                super().endCompetition()
         finally:
             # The loop is over: every command ends, and its end hook stops its motors.
             _leave_home(self)
             sched.close()
+
+    def _ivy_disabled(self) -> bool:
+        logged = self._ivy_logged_loop  # replay: the mode the cycle logged
+        return self.isDisabled() if logged is None else logged.mode("disabled")()
+
+    def endCompetition(self) -> None:
+        if self._ivy_logged_loop is not None:  # replay: stop the log's loop
+            self._ivy_logged_loop.stop()
+        super().endCompetition()
 
     def robotInit(self) -> None:
         """Robot-wide setup, once the loop runs (``__init__`` works as well). Override it (no
@@ -668,7 +708,7 @@ class IvyRobot(wpilib.TimedRobot):
         claims.after_tick()
 
     def _disabled_gate(self) -> None:
-        if not wpilib.DriverStation.isDisabled():
+        if not self._ivy_disabled():
             return
         sched = self._ivy_scheduler.scheduler
         snapshot = sched.snapshot()

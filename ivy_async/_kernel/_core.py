@@ -292,10 +292,15 @@ class Kernel:
 
     # -- the door: what the rest of ivy_async may ask of the kernel -------------------------------
 
-    def add_pre_tick(self, fn: Callable[[], None]) -> Callable[[], None]:
-        """Call ``fn()`` at the start of every tick, after those added before; returns what
-        stops that (idempotent). Bindings, default commands and mirrors use it."""
-        return listen(self.ticker.pre_tick, fn)
+    def add_pre_tick(self, fn: Callable[[], None], *, first: bool = False) -> Callable[[], None]:
+        """Call ``fn()`` at the start of every tick, after those added before (``first``: before
+        every other, as a replay log's cycle must begin before anything reads an input); returns
+        what stops that (idempotent). Bindings, default commands, mirrors and replay use it."""
+        remove = listen(self.ticker.pre_tick, fn)
+        if first:
+            hooks = self.ticker.pre_tick
+            hooks.insert(0, hooks.pop())
+        return remove
 
     def pre_tick_hooks(self) -> tuple[Callable[[], None], ...]:
         """The functions called at the start of every tick now, in order."""

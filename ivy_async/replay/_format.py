@@ -28,7 +28,8 @@ Flushing
 robotpy-wpiutil's ``DataLogWriter`` keeps what it was given in memory until ``flush()``, and
 once those buffers fill (a megabyte or two) the next append blocks forever. So the writer here
 flushes by size as well as by time: at a cycle boundary once 64 kB are pending or half a second
-has passed, and in the middle of a cycle once 512 kB are pending.
+has passed, and in the middle of a cycle whenever ivy_async's one ``.wpilog`` file
+(`ivy_async._datalog.DataLogFile`) must, before the writer's buffers could fill.
 """
 
 from __future__ import annotations
@@ -42,10 +43,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ivy_async._datalog import DataLogFile, record_size
 from ivy_async._errors import IvyError
 
 try:
-    import wpiutil
     from wpiutil import log as wpilog
 except ImportError as exc:  # pragma: no cover - the nt extra is installed wherever tests run
     raise ImportError(
@@ -79,7 +80,6 @@ METADATA = {REAL: "RealMetadata", REPLAY: "ReplayMetadata"}
 
 _FLUSH_BYTES = 64 * 1024
 _FLUSH_SECONDS = 0.5
-_FORCE_BYTES = 512 * 1024
 
 
 class ReplayError(IvyError):
@@ -166,27 +166,19 @@ _APPEND = {
 }
 
 
-def _size(value: Any) -> int:
-    if isinstance(value, str):
-        return len(value)
-    if isinstance(value, (list, tuple)):
-        return 8 * len(value) + sum(len(v) for v in value if isinstance(v, str))
-    return 8
-
-
 class Writer:
     """Appends records to one WPILOG file, flushing by size and by time (module docstring)."""
 
-    __slots__ = ("_entries", "_last_flush", "_log", "_pending", "cycles", "path", "ts")
+    __slots__ = ("_entries", "_file", "_last_flush", "_log", "cycles", "path", "ts")
 
     def __init__(self, path: Path) -> None:
         self.path = path
         try:
-            self._log = wpiutil.DataLogWriter(str(path), f"{HEADER_PREFIX}{FORMAT}")
+            self._file = DataLogFile(path, f"{HEADER_PREFIX}{FORMAT}")
         except Exception as exc:
             raise ReplayError(f"cannot write the log {str(path)!r}: {exc}") from exc
+        self._log = self._file.writer
         self._entries: dict[str, int] = {}
-        self._pending = 0
         self._last_flush = _time.monotonic()
         self.ts = 1
         """The timestamp of the records written now (the cycle's microseconds, at least 1)."""
@@ -206,33 +198,30 @@ class Writer:
 
     def append(self, entry: int, type_: str, value: Any) -> None:
         self.appender(type_)(entry, value, self.ts)
-        self.count(_size(value))
+        self._file.wrote(record_size(value))
 
     def count(self, size: int) -> None:
-        """Note ``size`` bytes appended; flush at once past the hard limit (see the docstring)."""
-        self._pending += size + 8
-        if self._pending > _FORCE_BYTES:
-            self._flush()
+        """Note ``size`` bytes appended some other way (the file flushes when it must)."""
+        self._file.wrote(size)
 
     def begin_cycle(self, us: int) -> None:
         """Start the next cycle at ``us`` microseconds (flushing the whole cycles before it)."""
-        if self._pending > _FLUSH_BYTES or _time.monotonic() - self._last_flush > _FLUSH_SECONDS:
+        file = self._file
+        if file.pending > _FLUSH_BYTES or _time.monotonic() - self._last_flush > _FLUSH_SECONDS:
             self._log.appendInteger(self.entry(FLUSHED, "int64"), self.cycles, self.ts)
             self._flush()
         self.ts = max(1, us)
         self._log.appendInteger(self.entry(TIMESTAMP, "int64"), us, self.ts)
-        self._pending += 16
+        file.wrote(record_size(us))
         self.cycles += 1
 
     def _flush(self) -> None:
-        self._log.flush()
-        self._pending = 0
+        self._file.flush()
         self._last_flush = _time.monotonic()
 
     def close(self) -> None:
         self._log.appendInteger(self.entry(END, "int64"), self.cycles, self.ts)
-        self._log.flush()
-        self._log.stop()
+        self._file.close()
 
 
 # -- reading ------------------------------------------------------------------------------------

@@ -14,12 +14,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ivy_async._datalog import record_size
 from ivy_async._errors import IvyTypeError
 
 from ._format import SCHEMA, Cycle, LogData, ReplayError, Writer, entry_metadata
 from ._inputs import Leaf, Schema
 
 __all__ = ["InputsReader", "InputsWriter", "same"]
+
+_NUMBER = record_size(0.0)
+"""What a number's or a boolean's record counts towards the next flush."""
 
 
 class _Field:
@@ -141,10 +145,10 @@ class InputsWriter:
                 continue  # a list equal to the tuple kept, or NaN again
             if type(value) is tuple:
                 f.append(f.entry, list(value), ts)
-                size += 8 + 8 * len(value)
+                size += record_size(value)
             else:
                 f.append(f.entry, value, ts)
-                size += 8 if type(value) is not str else 8 + len(value)
+                size += _NUMBER if type(value) is not str else record_size(value)
         found.last = tuple(kept)
         if size:
             writer.count(size)

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import pathlib
 import sys
@@ -21,22 +22,28 @@ if __name__ == "__main__":
     name = sys.argv[1]
     os.environ["HATCHBOT"] = name
     plugin = PyFrcPlugin(getattr(hatchbots, name), HERE / "run.py", False, 10.0)
-    sys.exit(
-        pytest.main(
-            [
-                str(HERE / "checks.py"),
-                "-q",
-                "-p",
-                "no:cacheprovider",
-                "-p",
-                "no:ivy_async",
-                "--rootdir",
-                str(HERE),
-                "-c",
-                os.devnull,
-                "-W",
-                "ignore::DeprecationWarning",
-            ],
-            plugins=[plugin],
-        )
+    status = pytest.main(
+        [
+            str(HERE / "checks.py"),
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "-p",
+            "no:ivy_async",
+            "--rootdir",
+            str(HERE),
+            "-c",
+            os.devnull,
+            "-W",
+            "ignore::DeprecationWarning",
+        ],
+        plugins=[plugin],
     )
+    # What a leaked robot would print as it is destroyed ("Error at ~PWM") prints now; then
+    # leave without the interpreter's teardown, where RobotPy's notifier thread can abort the
+    # process ("terminate called without an active exception", a known RobotPy exit crash)
+    # after every test has passed.
+    gc.collect()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(int(status))

@@ -480,6 +480,10 @@ class Wiring:
         check_callable(pred, "Scheduler.bind", "pred")
         return self._make(_Source(self, pred, (owner,) if owner is not None else ()))
 
+    def __len__(self) -> int:
+        """The live bindings (``statistics().bindings``)."""
+        return len(self._bindings)
+
     def _make(self, binding: Binding) -> Binding:
         self._bindings[binding] = None
         return binding

@@ -347,7 +347,10 @@ class Scheduler:
         >>> sched.statistics().owed
         0
         """
-        return self._kernel.statistics()
+        wired = self._wiring
+        return self._kernel.statistics(
+            bindings=0 if wired is None else len(wired), closed=self._used and not self._open
+        )
 
     async def settle(self) -> None:
         """Return once every effect of the calls made so far has taken effect.

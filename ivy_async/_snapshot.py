@@ -135,11 +135,27 @@ class SchedulerStatistics:
     parked: int
     """Bodies parked at ``ctx.tick()``."""
     sleeping: int
-    """Timer entries (``ctx.sleep``, built commands waiting for a deadline)."""
+    """Live timers (``ctx.sleep``, built commands waiting for a deadline)."""
     predicates: int
     """Pending ``ctx.wait_until`` predicates, evaluated at every tick."""
     jobs: int
     """Consequences of decisions not yet carried out."""
+    parked_withdrawn: int = 0
+    """Entries of the tick gate whose body left before the tick (its run was cancelled), not
+    yet dropped: they are dropped in bulk once they outnumber the parked ones, and at the tick."""
+    sleeping_withdrawn: int = 0
+    """Timer entries withdrawn (a cancelled sleep), not yet dropped: bounded the same way."""
+    predicates_withdrawn: int = 0
+    """Withdrawn ``wait_until`` predicates, not yet dropped: bounded the same way."""
+    bindings: int = 0
+    """Live bindings (``sched.bind``, ``ctx.bind``; one made by a run that has ended is dropped
+    at the next tick's poll)."""
+    closing: bool = False
+    """Shutting down, or stopped by a base exception or a failed clock: nothing starts or
+    resumes any more, and every run is ending."""
+    closed: bool = False
+    """The ``async with`` block has been left: the scheduler takes no more calls. An entered
+    scheduler that is neither closing nor closed is open."""
 
 
 @dataclass(frozen=True)

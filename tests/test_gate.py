@@ -10,11 +10,15 @@ bounded by ``anyio.fail_after``: a gate that loses a strand hangs the tick that 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import gc
+from collections.abc import Awaitable, Callable
 
 import anyio
+import anyio.lowlevel
 import pytest
 
-from ivy_async import Command, Context, RunState, Scheduler
+from ivy_async import Command, Context, Run, RunState, Scheduler
 from ivy_async._kernel import kernel_of
 from ivy_async._kernel._backends.asyncio import AsyncioGate
 from ivy_async._kernel._park import RELEASED, WITHDRAWN
@@ -126,3 +130,126 @@ async def test_a_strand_never_parks_on_a_cancelled_shared_future(
         assert not other._fut_waiter.done()  # type: ignore[attr-defined]
         await sched.tick()
         assert log.of("b") == ["start", "tick 1"]
+
+
+# -- churn: schedule and cancel with no tick between --------------------------------------------
+
+CYCLES = 2_000
+BOUND = 130  # withdrawn entries are dropped once they pass 64 and outnumber the parked ones
+
+
+def live_runs() -> int:
+    """Run handles alive now (a ``Run`` has no weak references: it is counted through gc)."""
+    gc.collect()
+    return sum(1 for obj in gc.get_objects() if isinstance(obj, Run))
+
+
+async def churn(sched: Scheduler, body: Callable[[Context], Awaitable[None]], table: str) -> None:
+    """Schedule ``body`` and cancel it, ``CYCLES`` times, settling between and never ticking:
+    after every cycle the ``table`` entries of the statistics (live and withdrawn) stay within
+    `BOUND`, and at the end the cancelled runs are freed."""
+    cmd = Command(body, name="churner")
+    before = live_runs()
+    for _ in range(CYCLES):
+        run = sched.schedule(cmd)
+        await sched.settle()
+        run.cancel()
+        await sched.settle()
+        stats = dataclasses.asdict(sched.statistics())
+        assert stats[table] + stats[f"{table}_withdrawn"] <= BOUND, stats
+    del run
+    stats = sched.statistics()
+    assert stats.ticks.count == 0
+    assert stats.owed == 0
+    assert (stats.running, stats.parked, stats.sleeping, stats.predicates) == (0, 0, 0, 0)
+    assert live_runs() - before <= BOUND  # not one per cycle: the cancelled runs are freed
+
+
+async def test_cancelled_runs_parked_at_the_tick_leave_the_gate_without_a_tick(
+    sched: Scheduler,
+) -> None:
+    async def body(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    with anyio.fail_after(60):
+        await churn(sched, body, "parked")
+
+
+async def test_cancelled_sleeps_leave_the_timers_without_a_tick(sched: Scheduler) -> None:
+    async def body(ctx: Context) -> None:
+        await ctx.sleep(10.0)
+
+    with anyio.fail_after(60):
+        await churn(sched, body, "sleeping")
+
+
+async def test_cancelled_predicates_leave_without_a_tick(sched: Scheduler) -> None:
+    async def body(ctx: Context) -> None:
+        await ctx.wait_until(lambda: False)
+
+    with anyio.fail_after(60):
+        await churn(sched, body, "predicates")
+
+
+async def test_churn_beside_a_parked_run_keeps_it_parked_and_released_once(
+    sched: Scheduler,
+) -> None:
+    log = Log()
+
+    async def body(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+
+    with anyio.fail_after(60):
+        keeper = sched.schedule(ticking(log, "keeper"))
+        await sched.settle()
+        cmd = Command(body, name="churner")
+        for _ in range(300):  # enough for several drops of the withdrawn entries
+            run = sched.schedule(cmd)
+            await sched.settle()
+            run.cancel()
+            await sched.settle()
+        stats = sched.statistics()
+        assert stats.parked == 1
+        assert stats.parked_withdrawn <= BOUND
+        await sched.tick()
+        assert log.of("keeper") == ["start", "tick 1"]
+        assert keeper.state is RunState.RUNNING
+        stats = sched.statistics()
+        assert (stats.parked, stats.parked_withdrawn, stats.owed) == (1, 0, 0)
+
+
+async def test_a_strand_withdrawn_and_parked_again_many_times_is_released_once(
+    sched: Scheduler,
+) -> None:
+    # The body's own cancelled scope throws it out of the gate at once, every time, before any
+    # tick: the withdrawn entries pile up in one generation and are dropped; the last park holds.
+    # (Those wake-ups are the body's own business, not owed work: the test waits for them.)
+    ticks: list[int] = []
+    settled = anyio.Event()
+
+    async def body(ctx: Context) -> None:
+        for _ in range(200):
+            with anyio.CancelScope() as scope:
+                scope.cancel()
+                await ctx.tick()
+        settled.set()
+        n = 0
+        while True:
+            await ctx.tick()
+            n += 1
+            ticks.append(n)
+
+    with anyio.fail_after(LIMIT):
+        sched.schedule(Command(body, name="restless"))
+        await settled.wait()
+        while sched.statistics().parked == 0:
+            await anyio.lowlevel.checkpoint()
+        stats = sched.statistics()
+        assert stats.parked == 1
+        assert stats.parked_withdrawn <= BOUND
+        await sched.tick()
+        await sched.tick()
+        assert ticks == [1, 2]
+        assert sched.statistics().owed == 0

@@ -264,8 +264,9 @@ class Kernel:
         if self.backend is not None:
             await self.backend.join(self.tasks)
 
-    def statistics(self) -> SchedulerStatistics:
-        """Counts of now: ticks, runs, tables and owed work (``Scheduler.statistics``)."""
+    def statistics(self, *, bindings: int, closed: bool) -> SchedulerStatistics:
+        """Counts of now: ticks, runs, tables and owed work (``Scheduler.statistics``, which
+        knows its ``bindings`` and whether it is ``closed``)."""
         running = suspended = queued = 0
         for run in self.live.values():
             state = run.state
@@ -288,6 +289,12 @@ class Kernel:
             sleeping=tables["timers"],
             predicates=tables["predicates"],
             jobs=len(self.lifecycle.jobs),
+            parked_withdrawn=self.gate.withdrawn,
+            sleeping_withdrawn=tables["timers_withdrawn"],
+            predicates_withdrawn=tables["predicates_withdrawn"],
+            bindings=bindings,
+            closing=self.closing and not closed,
+            closed=closed,
         )
 
     # -- the door: what the rest of ivy_async may ask of the kernel -------------------------------

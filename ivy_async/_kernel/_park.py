@@ -21,6 +21,10 @@ Invariants
   0) and is on the gate's list until `TickGate.release` ends ``g``; it is then released exactly
   once (``park_gen == RELEASED``). A strand that leaves before (cancelled) is *withdrawn*
   (``park_gen == WITHDRAWN``) and is never released; it may park again in the same generation.
+- The gate's list holds at most ``max(64, 2 * parked)`` withdrawn entries: when they outnumber
+  the parked ones they are dropped (`TickGate.withdraw`), so schedule-and-cancel churn with no
+  tick between keeps nothing of the cancelled runs alive. The same holds for the timer heap's
+  withdrawn entries and the withdrawn ``wait_until`` predicates.
 - ``release`` returns the number of strands it released, and each of them is *counted* from its
   release until its driver ends the slice that follows.
 - A sleeper's heap entry is ``live`` until it is woken or withdrawn, never both.
@@ -81,11 +85,13 @@ class TickGate:
     backend's.
     """
 
-    __slots__ = ("_gen", "_parked", "_wake_one")
+    __slots__ = ("_gen", "_parked", "_wake_one", "withdrawn")
 
     def __init__(self) -> None:
         self._gen = 0
         self._parked: list[Strand] = []
+        self.withdrawn = 0
+        """Entries of the list whose strand left before the release (dropped in bulk)."""
         # A backend that wakes each released strand's task by itself (trio) sets this; the
         # others wake them all at once in `_wake`.
         self._wake_one: Callable[[Any], None] | None = None
@@ -97,11 +103,24 @@ class TickGate:
         self._parked.append(strand)
         return gen
 
-    @staticmethod
-    def left(strand: Strand, gen: int) -> None:
+    def left(self, strand: Strand, gen: int) -> None:
         """``strand``, parked in ``gen``, woke with an exception: withdraw it unless released."""
         if strand.park_gen == gen:
-            strand.park_gen = WITHDRAWN
+            self.withdraw(strand)
+
+    def withdraw(self, strand: Strand) -> None:
+        """``strand``, parked in the current generation, leaves the gate unreleased (its run
+        was cancelled). Its entry stays on the list until the withdrawn entries outnumber the
+        parked ones, then they are dropped together: amortised constant time, and a cancelled
+        run is not kept alive by the gate until the next tick."""
+        strand.park_gen = WITHDRAWN
+        self.withdrawn = withdrawn = self.withdrawn + 1
+        if withdrawn > 64 and withdrawn * 2 > len(self._parked):
+            gen = self._gen
+            # A strand withdrawn and parked again in this generation is listed twice: once.
+            kept = dict.fromkeys(s for s in self._parked if s.park_gen == gen)
+            self._parked = list(kept)
+            self.withdrawn = 0
 
     @types.coroutine
     def park(self, strand: Strand) -> Generator[Any, Any, None]:
@@ -126,6 +145,7 @@ class TickGate:
             return 0
         self._gen = gen + 1
         self._parked = []
+        self.withdrawn = 0
         count = 0
         wake_one = self._wake_one
         # A withdrawn strand may be listed twice (it parked again in the same generation);
@@ -144,7 +164,9 @@ class TickGate:
         """Wake the strands `release` has just released (all at once)."""
 
     def __len__(self) -> int:
-        return sum(1 for strand in self._parked if strand.park_gen == self._gen)
+        """Strands parked now (each once, however often it was withdrawn and parked again)."""
+        gen = self._gen
+        return len({id(strand) for strand in self._parked if strand.park_gen == gen})
 
 
 class Sleep:
@@ -184,13 +206,14 @@ class Timers:
     backend's.
     """
 
-    __slots__ = ("_heap", "_seq", "_stale", "_until")
+    __slots__ = ("_heap", "_seq", "_stale", "_until", "_until_stale")
 
     def __init__(self) -> None:
         self._heap: list[Sleep] = []
         self._seq = 0
-        self._stale = 0
+        self._stale = 0  # withdrawn entries still in the heap
         self._until: list[_Until] = []
+        self._until_stale = 0  # withdrawn predicates still in the list
 
     # -- strands ---------------------------------------------------------------------------------
 
@@ -219,11 +242,20 @@ class Timers:
         try:
             await entry.event.wait()
         except BaseException:
-            entry.live = False
+            if entry.live:
+                entry.live = False
+                self._drop_predicate()
             raise
         if entry.error is not None:
             error, entry.error = entry.error, None
             raise error
+
+    def _drop_predicate(self) -> None:
+        """A pending predicate was withdrawn: drop the withdrawn ones once they are the most."""
+        self._until_stale = stale = self._until_stale + 1
+        if stale > 64 and stale * 2 > len(self._until):
+            self._until = [entry for entry in self._until if entry.live]
+            self._until_stale = 0
 
     # -- step programs ---------------------------------------------------------------------------
 
@@ -272,6 +304,7 @@ class Timers:
             return 0
         pending = self._until
         self._until = keep = []
+        self._until_stale = 0  # (the withdrawn are not kept)
         count = 0
         for entry in pending:
             if not entry.live:
@@ -296,11 +329,18 @@ class Timers:
 
     def live_sleepers(self) -> int:
         """Sleepers still waiting (the heap also keeps withdrawn entries until it compacts)."""
-        return sum(1 for entry in self._heap if entry.live)
+        return len(self._heap) - self._stale
 
     def live_predicates(self) -> int:
         """``wait_until`` predicates still pending."""
-        return sum(1 for entry in self._until if entry.live)
+        return len(self._until) - self._until_stale
 
     def table_sizes(self) -> dict[str, int]:
-        return {"timers": len(self._heap), "predicates": len(self._until)}
+        """Live and withdrawn entries: ``timers``, ``timers_withdrawn``, ``predicates``,
+        ``predicates_withdrawn``."""
+        return {
+            "timers": len(self._heap) - self._stale,
+            "timers_withdrawn": self._stale,
+            "predicates": len(self._until) - self._until_stale,
+            "predicates_withdrawn": self._until_stale,
+        }

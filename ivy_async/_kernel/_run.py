@@ -19,6 +19,7 @@ from ivy_async._protocols import listen
 
 if TYPE_CHECKING:
     from ivy_async._command import Activation, Command
+    from ivy_async._scheduler import Scheduler
 
     from ._core import Kernel
     from ._driver import Strand
@@ -180,6 +181,16 @@ class Run:
         self._scheduled_at = scheduled_at
         self._rec = RunRecord(since=kernel.sched.time if since is None else since)
         """The kernel's own record of this run (only the kernel reads and writes it)."""
+
+    @property
+    def scheduler(self) -> Scheduler:
+        """The scheduler this run belongs to.
+
+        >>> run = sched.schedule(raise_arm)        # doctest: +SKIP
+        >>> run.scheduler is sched                 # doctest: +SKIP
+        True
+        """
+        return self._kernel.sched
 
     @property
     def done(self) -> bool:

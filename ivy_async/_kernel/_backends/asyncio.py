@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import anyio
 
 from ivy_async._kernel._backends import Backend, Spawn
-from ivy_async._kernel._park import WITHDRAWN, FastPark, Sleep, TickGate, Timers
+from ivy_async._kernel._park import FastPark, Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
     import anyio.abc
@@ -65,12 +65,13 @@ class AsyncioGate(TickGate):
     wait: keep them alike.
     """
 
-    __slots__ = ("_fast", "_future", "_own")
+    __slots__ = ("_fast", "_future", "_own", "_own_cap")
 
     def __init__(self) -> None:
         super().__init__()
         self._future: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         self._own: list[asyncio.Future[None]] = []  # strands off the shared future
+        self._own_cap = 64  # past this many, the cancelled ones are dropped (see own_future)
         self._fast: FastPark = (self.join, self.rejoin)  # one pair for every driver: less memory
 
     @types.coroutine
@@ -116,7 +117,7 @@ class AsyncioGate(TickGate):
             own._asyncio_future_blocking = True
             return own
         if strand.park_gen >= 0:  # still parked (in the current generation): withdraw it
-            strand.park_gen = WITHDRAWN
+            self.withdraw(strand)
         return None
 
     def park_alone(self, strand: Strand) -> Generator[Any, Any, None]:
@@ -168,8 +169,14 @@ class AsyncioGate(TickGate):
         would take one round of collateral wake-ups per run. On a future of its own, a strand
         that was in fact about to be cancelled is cancelled alone.
         """
+        own = self._own
+        if len(own) >= self._own_cap:
+            # Cancelled ones belong to strands that have left: with cancellations and no
+            # release between (schedule-and-cancel churn), they would pile up till the tick.
+            own[:] = [future for future in own if not future.done()]
+            self._own_cap = max(64, 2 * len(own))
         future = self._future.get_loop().create_future()
-        self._own.append(future)
+        own.append(future)
         return future
 
     def _wake(self) -> None:
@@ -179,6 +186,7 @@ class AsyncioGate(TickGate):
             future.set_result(None)
         if self._own:
             own, self._own = self._own, []
+            self._own_cap = 64
             for future in own:
                 if not future.done():
                     future.set_result(None)

@@ -21,7 +21,7 @@ import trio
 import trio.lowlevel
 
 from ivy_async._kernel._backends import Backend
-from ivy_async._kernel._park import WITHDRAWN, Sleep, TickGate, Timers
+from ivy_async._kernel._park import Sleep, TickGate, Timers
 from ivy_async._sigint import guard_trio_sigint
 
 if TYPE_CHECKING:
@@ -48,18 +48,19 @@ class TrioGate(TickGate):
         try:
             if strand.gate_abort is None:  # once per strand: its task and abort function
                 strand.task = trio.lowlevel.current_task()
-                strand.gate_abort = _gate_abort(strand)
+                strand.gate_abort = _gate_abort(self, strand)
             yield from _wait(strand.gate_abort).__await__()
         except BaseException:
             self.left(strand, gen)
             raise
 
 
-def _gate_abort(strand: Strand) -> Callable[[Any], Any]:
+def _gate_abort(gate: TrioGate, strand: Strand) -> Callable[[Any], Any]:
     """The abort function: withdraw ``strand`` from the gate the moment it is cancelled."""
 
     def abort(_raise_cancel: Any) -> Any:
-        strand.park_gen = WITHDRAWN
+        if strand.park_gen >= 0:  # (a released strand is rescheduled: trio aborts it no more)
+            gate.withdraw(strand)
         return _SUCCEEDED
 
     return abort

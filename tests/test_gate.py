@@ -12,7 +12,8 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import gc
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable, Coroutine
+from typing import Any
 
 import anyio
 import anyio.lowlevel
@@ -144,7 +145,9 @@ def live_runs() -> int:
     return sum(1 for obj in gc.get_objects() if isinstance(obj, Run))
 
 
-async def churn(sched: Scheduler, body: Callable[[Context], Awaitable[None]], table: str) -> None:
+async def churn(
+    sched: Scheduler, body: Callable[[Context], Coroutine[Any, Any, None]], table: str
+) -> None:
     """Schedule ``body`` and cancel it, ``CYCLES`` times, settling between and never ticking:
     after every cycle the ``table`` entries of the statistics (live and withdrawn) stay within
     `BOUND`, and at the end the cancelled runs are freed."""
@@ -155,8 +158,8 @@ async def churn(sched: Scheduler, body: Callable[[Context], Awaitable[None]], ta
         await sched.settle()
         run.cancel()
         await sched.settle()
-        stats = dataclasses.asdict(sched.statistics())
-        assert stats[table] + stats[f"{table}_withdrawn"] <= BOUND, stats
+        counts = dataclasses.asdict(sched.statistics())
+        assert counts[table] + counts[f"{table}_withdrawn"] <= BOUND, counts
     del run
     stats = sched.statistics()
     assert stats.ticks.count == 0

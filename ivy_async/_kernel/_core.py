@@ -13,6 +13,7 @@ What the rest of ivy_async may use of the kernel is the door: the methods of thi
 
 from __future__ import annotations
 
+import contextvars
 from collections.abc import Callable, Coroutine, Hashable
 from typing import TYPE_CHECKING, Any
 
@@ -20,6 +21,7 @@ import anyio
 import anyio.lowlevel
 
 from ivy_async._arbiter import Arbiter
+from ivy_async._current import scheduler_var
 from ivy_async._enums import RunState
 from ivy_async._events import EventBus
 from ivy_async._protocols import listen
@@ -220,6 +222,7 @@ class Kernel:
                 lifecycle.raise_failure()
             return
         fatal.host_calls += 1
+        token = self._be_current()
         try:
             lifecycle.serve_freed()
             # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
@@ -227,6 +230,8 @@ class Kernel:
                 await anyio.lowlevel.checkpoint()
         finally:
             fatal.host_calls -= 1
+            if token is not None:
+                scheduler_var.reset(token)
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         lifecycle.raise_failure()
@@ -237,13 +242,25 @@ class Kernel:
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         fatal.host_calls += 1
+        token = self._be_current()
         try:
             await self.ticker.tick()
         finally:
             fatal.host_calls -= 1
+            if token is not None:
+                scheduler_var.reset(token)
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         self.lifecycle.raise_failure()
+
+    def _be_current(self) -> contextvars.Token[Scheduler | None] | None:
+        """For a host call: this scheduler is ``current_scheduler()`` while it runs, for the
+        user code it runs inline (sync hooks, step programs, bindings) and the bodies it
+        starts, even from a task inside another scheduler's block or older than this one's.
+        Returns what undoes it (None: it was current already)."""
+        if scheduler_var.get() is self.sched:
+            return None
+        return scheduler_var.set(self.sched)
 
     def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:
         """On entry: the backend's gate, timers, spawns, events and cancellation from now on."""

@@ -36,12 +36,13 @@ from typing import TYPE_CHECKING, Any
 import anyio
 import anyio.lowlevel
 
-from ivy_async._current import Inside, inside
+from ivy_async._current import Inside, inside, scheduler_var
 from ivy_async._enums import RunState
 
 from ._park import RELEASED, TICK
 
 if TYPE_CHECKING:
+    from ._core import Kernel
     from ._ledger import Event
     from ._run import Run
 
@@ -96,8 +97,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
     """Step ``coro`` to completion on behalf of ``strand``; see the module docstring."""
     run = strand.run
     rec = run._rec  # the scheduler's record of the run
-    inside.set(Inside(run, strand))  # this task runs the run's code (a tick from here is refused)
-    kernel = run._kernel
+    kernel = _enter(run, strand)
     gate = kernel.gate
     fast = gate.fast_park()  # the backend's way to park without a generator (asyncio), if any
     join, rejoin = fast if fast is not None else (None, None)
@@ -172,6 +172,18 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
         state = run.state
         if state is not _RUNNING and state is not _SUSPENDED:  # ended while it waited
             error = yield from _ended(strand, error)
+
+
+def _enter(run: Run, strand: Strand) -> Kernel:
+    """This task runs ``run``'s code from now on (so a tick from here is refused), on
+    ``run``'s scheduler: whichever task ran the job that started it (the host of another
+    scheduler nested inside this one's block, or a task older than the block), the task copied
+    that task's context, and ``current_scheduler()`` must not answer for it. Returns the
+    run's kernel."""
+    inside.set(Inside(run, strand))
+    kernel = run._kernel
+    scheduler_var.set(kernel.sched)
+    return kernel
 
 
 @types.coroutine

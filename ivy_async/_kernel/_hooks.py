@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ivy_async._current import Inside, inside
+from ivy_async._current import Inside, inside, scheduler_var
 from ivy_async._enums import EndCondition
 from ivy_async._errors import HookTimeoutError
 
@@ -182,6 +182,7 @@ class Hooks:
         calls: list[HookCall] | None = None,
     ) -> None:
         inside.set(Inside(run, None))  # a hook's task runs the run's code too
+        scheduler_var.set(self._kernel.sched)  # ... on the run's scheduler (see `drive`)
         try:
             with anyio.CancelScope(shield=True):
                 if after is not None:

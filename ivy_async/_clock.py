@@ -32,13 +32,29 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """Wall time from `time.monotonic`; the periodic loop really sleeps."""
+    """Wall time from `time.monotonic`, in seconds since the clock started; the periodic loop
+    really sleeps.
+
+    It counts from when it was made, as the robot's FPGA timestamp counts from the robot's start,
+    so logs read ``0.437 s``, not the machine's uptime. The clock a `Scheduler` makes for itself
+    (``clock=None``) counts from the scheduler's entry; one you pass in keeps its own start (two
+    schedulers sharing it share one time).
+
+    >>> clock = MonotonicClock()
+    >>> 0.0 <= clock.now() < 1.0
+    True
+    """
+
+    __slots__ = ("_origin",)
+
+    def __init__(self) -> None:
+        self._origin = time.monotonic()
 
     def now(self) -> float:
-        return time.monotonic()
+        return time.monotonic() - self._origin
 
     async def sleep_until(self, deadline: float) -> None:
-        delay = deadline - time.monotonic()
+        delay = deadline - self.now()
         if delay > 0:
             await anyio.sleep(delay)
         else:
@@ -218,3 +234,8 @@ def hold_sleepers(clock: VirtualClock, gate: anyio.Event) -> None:
 def release_sleepers(clock: VirtualClock, gate: anyio.Event) -> None:
     """Let the sleepers that `hold_sleepers` held with ``gate`` go on."""
     clock._release(gate)
+
+
+def start_clock(clock: MonotonicClock) -> None:
+    """Count ``clock`` from now: a scheduler's own clock starts when the scheduler does."""
+    clock._origin = time.monotonic()

@@ -11,6 +11,7 @@ import inspect
 import threading
 
 __all__ = [
+    "ClockError",
     "CommandTypeError",
     "CompositionError",
     "HookTimeoutError",
@@ -191,3 +192,23 @@ def withdraw_stall_details(thread: int) -> None:
 
 def _claim_stall_details() -> tuple[str, str, str, str, str, float]:
     return _stall_details.pop(threading.get_ident(), ("a command", "?", "?", "?", "", 0.0))
+
+
+class ClockError(IvyError, RuntimeError):
+    """The scheduler's clock failed: its ``now()`` raised, or read a time that is not finite
+    (NaN, an infinity), or its ``sleep_until()`` raised. A fault of the clock, not of a command.
+
+    ``clock`` is the clock; ``__cause__`` is what it raised, if it raised. A manual ``tick()``
+    that cannot read the clock raises this and does not happen (the next one reads it again); a
+    periodic scheduler whose loop cannot read it stops, ending every run with its hooks, and its
+    ``async with`` block raises this.
+
+    >>> try:                                    # doctest: +SKIP
+    ...     await sched.tick()
+    ... except ClockError as error:
+    ...     print(error)   # Scheduler.tick: the clock FlakyClock() raised OSError: ... (no tick)
+    """
+
+    def __init__(self, message: str, clock: object) -> None:
+        super().__init__(message)
+        self.clock = clock

@@ -25,7 +25,7 @@ import anyio
 import anyio.lowlevel
 
 from ._bindings import Binding, Wiring, wiring
-from ._clock import Clock, MonotonicClock
+from ._clock import Clock, MonotonicClock, start_clock
 from ._command import Command, check_command
 from ._context import Context
 from ._current import closed, current_scheduler, inside, opened, scheduler_var
@@ -117,6 +117,10 @@ class Scheduler:
         period = _check_period(period)
         self._period = period
         self._clock = _check_clock(clock)
+        # The clock it made for itself (None: the caller's), whose time counts from the entry.
+        self._own_clock = (
+            self._clock if isinstance(self._clock, MonotonicClock) and clock is None else None
+        )
         timeout = check_seconds(hook_timeout, "Scheduler", "hook_timeout")
         # The stall watchdog (None when off): its slice record is written where slices begin and
         # end (the driver, the reactor, step programs, hooks, the tick's own user code).
@@ -128,6 +132,7 @@ class Scheduler:
         kernel = self._kernel = Kernel.build(
             self,
             propagate=bool(propagate_failures),
+            clock=self._clock,
             period=period,
             hook_timeout=timeout,
             slow_threshold=slow,
@@ -140,7 +145,6 @@ class Scheduler:
         self._open = False
         self._used = False
         self._token: contextvars.Token[Scheduler | None] | None = None
-        self._last_time = 0.0
         self._thread = threading.get_ident()  # the event loop's thread, from __aenter__ on
         self._unguard_sigint: Callable[[], None] | None = None
         # The bindings, defaults and subsystems of this scheduler (made by _bindings.wiring on
@@ -156,6 +160,8 @@ class Scheduler:
         self._used = True
         kernel = self._kernel
         self._thread = threading.get_ident()
+        if self._own_clock is not None:
+            start_clock(self._own_clock)
         # The backend is chosen once, here: the gate, the timers, the spawns and the
         # cancellation are its own.
         backend = await kernel.open()
@@ -231,17 +237,13 @@ class Scheduler:
 
     @property
     def time(self) -> float:
-        """The scheduler's clock, in seconds."""
-        try:
-            now = self._clock.now()
-        except BaseException as exc:
-            fatal = self._kernel.fatal
-            if not fatal.stops_program(exc):
-                raise
-            fatal.abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
-            return self._last_time
-        self._last_time = now
-        return now
+        """The scheduler's clock, in seconds.
+
+        While the clock fails (its ``now()`` raises, or reads NaN or an infinity), this holds at
+        its last good reading and the fault is logged once; a ``tick()`` raises a
+        ``ClockError`` instead (an ``IvyError``) and does not happen.
+        """
+        return self._kernel.now()
 
     @property
     def clock(self) -> Clock:

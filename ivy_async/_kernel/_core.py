@@ -14,6 +14,7 @@ What the rest of ivy_async may use of the kernel is the door: the methods of thi
 from __future__ import annotations
 
 import contextvars
+import logging
 from collections.abc import Callable, Coroutine, Hashable
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +24,7 @@ import anyio.lowlevel
 from ivy_async._arbiter import Arbiter
 from ivy_async._current import scheduler_var
 from ivy_async._enums import RunState
+from ivy_async._errors import ClockError
 from ivy_async._events import EventBus
 from ivy_async._protocols import listen
 from ivy_async._snapshot import SchedulerStatistics
@@ -50,6 +52,10 @@ if TYPE_CHECKING:
 
 __all__ = ["ContextFactory", "Kernel"]
 
+logger = logging.getLogger("ivy_async")
+
+_UNREAD: Any = object()  # (the clock has not returned yet)
+
 ContextFactory = Callable[["Run", "Strand"], Any]
 """Makes what a body receives (`ivy_async.Context`) for a run's strand: given by the scheduler,
 so the kernel starts bodies without knowing the floors above it."""
@@ -64,6 +70,8 @@ class Kernel:
         "call_soon",
         "cancel_scope",
         "cancelled_exc",
+        "clock",
+        "clock_fault",
         "closing",
         "events",
         "fatal",
@@ -72,6 +80,7 @@ class Kernel:
         "hook_timeout",
         "hooks",
         "in_step",
+        "last_time",
         "ledger",
         "lifecycle",
         "live",
@@ -95,6 +104,7 @@ class Kernel:
         self,
         sched: Scheduler,
         *,
+        clock: Clock,
         period: float | None,
         hook_timeout: float,
         slow_threshold: float,
@@ -105,6 +115,12 @@ class Kernel:
         self.sched = sched
         """The facade: its ``time``, and the scheduler a run's code sees."""
         self.events: EventBus  # set by `build`: the bus needs the kernel's abort first
+        self.clock = clock
+        """Where the scheduler's time comes from: read through `now` and `read_clock` only."""
+        self.last_time = 0.0
+        """The clock's last good reading: the scheduler's time while the clock fails."""
+        self.clock_fault: ClockError | None = None
+        """What the last reading of the clock went wrong with (None: it read well)."""
         self.period = period
         """The periodic loop's period (None: ticked by hand). Only then are slices timed."""
         self.hook_timeout = hook_timeout
@@ -169,6 +185,63 @@ class Kernel:
         kernel.fatal = fatal = Fatal(kernel)
         kernel.events = EventBus(on_fatal=fatal.abort)
         return kernel
+
+    # -- time ------------------------------------------------------------------------------------
+
+    def now(self) -> float:
+        """The scheduler's time (``Scheduler.time``): the clock's reading, or, when it raises or
+        reads a time that is not finite, the last good one (the fault is logged once, until
+        the clock reads well again). Never raises for the clock: the decisions that stamp
+        their time with this must not be left half made by a failing clock."""
+        clock = self.clock
+        now: Any = _UNREAD
+        try:
+            now = clock.now()
+            if now - now == 0:  # a finite time (NaN and the infinities give NaN)
+                if self.clock_fault is not None:
+                    self._clock_reads_again(now)
+                self.last_time = now
+                return now  # type: ignore[no-any-return]
+        except Exception as exc:
+            self._clock_failed(exc if now is _UNREAD else None, now)
+            return self.last_time
+        except BaseException as exc:
+            fatal = self.fatal
+            if not fatal.stops_program(exc):
+                raise
+            fatal.abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
+            return self.last_time
+        self._clock_failed(None, now)
+        return self.last_time
+
+    def read_clock(self, what: str, then: str) -> float:
+        """The clock's reading, for what cannot go on without one (a tick, the periodic loop):
+        raises `ClockError` (naming ``what``, the clock, its fault and ``then``, what happens
+        now) when it fails."""
+        now = self.now()
+        fault = self.clock_fault
+        if fault is not None:
+            raise ClockError(f"{what}: {fault}; {then}", self.clock) from fault.__cause__
+        return now
+
+    def _clock_failed(self, exc: Exception | None, value: object) -> None:
+        clock = self.clock
+        if exc is not None:
+            fault = ClockError(f"the clock {clock!r} raised {type(exc).__name__}: {exc}", clock)
+            fault.__cause__ = exc
+        else:
+            fault = ClockError(f"the clock {clock!r} read {value!r}, not a finite time", clock)
+        if self.clock_fault is None:
+            logger.error(
+                "%s; the scheduler's time holds at %.3f s until it reads again",
+                fault,
+                self.last_time,
+            )
+        self.clock_fault = fault
+
+    def _clock_reads_again(self, now: float) -> None:
+        logger.warning("the clock %r reads again (%.3f s)", self.clock, now)
+        self.clock_fault = None
 
     # -- entry and exit --------------------------------------------------------------------------
 

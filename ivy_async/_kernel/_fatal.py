@@ -28,7 +28,7 @@ logger = logging.getLogger("ivy_async")
 class Fatal:
     """The first base exception raised in user code, and how it leaves (see the module)."""
 
-    __slots__ = ("_kernel", "delivered", "exc", "host_calls")
+    __slots__ = ("_kernel", "delivered", "exc", "host_calls", "why")
 
     def __init__(self, kernel: Kernel) -> None:
         self._kernel = kernel
@@ -38,6 +38,8 @@ class Fatal:
         """Whether a host call has raised it yet."""
         self.host_calls = 0
         """Host calls (tick, settle, the exit) running now: one of them will raise it."""
+        self.why = ""
+        """What stopped the scheduler, in words (the log and later host calls say it)."""
 
     def enter_host(self) -> None:
         """A host call (tick, settle, the exit) begins: it will raise the exception, if any."""
@@ -66,12 +68,14 @@ class Fatal:
         if not isinstance(exc, Exception):
             self.abort(exc)
 
-    def abort(self, exc: BaseException, run: Run | None = None) -> None:
+    def abort(self, exc: BaseException, run: Run | None = None, why: str | None = None) -> None:
         """``exc`` (``KeyboardInterrupt``, ``SystemExit``...) was raised in user code: stop.
 
         The work is a job, so the decision that was running when the exception arrived finishes
         first and the bookkeeping stays whole. ``run`` is the raiser's run when the raiser is not
-        that run's own task (a group's child): it fails at once.
+        that run's own task (a group's child): it fails at once. ``why`` says what stopped it
+        when that is not user code (the periodic loop's clock failed: ``exc`` is its
+        `ClockError`), and is logged as an error.
         """
         lifecycle = self._kernel.lifecycle
         if run is not None and run.state.live:
@@ -79,11 +83,9 @@ class Fatal:
         if self.exc is not None:
             return  # the first one is the one that leaves; the shutdown is already on its way
         self.exc = exc
+        self.why = why or f"{type(exc).__name__} was raised in command code"
         self._kernel.ledger.on_quiet = self.interrupt_host  # once every run has ended
-        logger.critical(
-            "%s raised in command code: stopping the scheduler (every run ends)",
-            type(exc).__name__,
-        )
+        logger.critical("%s: stopping the scheduler (every run ends)", self.why)
         lifecycle.enqueue(self.stop_everything)
 
     def stop_everything(self) -> None:
@@ -106,9 +108,7 @@ class Fatal:
         if fatal is None:
             return
         if self.delivered:
-            raise SchedulerNotRunningError(
-                f"the scheduler stopped when {type(fatal).__name__} was raised in command code"
-            ) from fatal
+            raise SchedulerNotRunningError(f"the scheduler stopped: {self.why}") from fatal
         with anyio.CancelScope(shield=True):
             await self._kernel.ledger.quiet()  # every run has ended, hooks included
         self.delivered = True

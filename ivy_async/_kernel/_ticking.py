@@ -18,6 +18,7 @@ import anyio.lowlevel
 
 from ivy_async._clock import Clock, TickGrid
 from ivy_async._enums import EndCondition, RunState
+from ivy_async._errors import ClockError
 from ivy_async._events import ClockStep, Tick, TickOverrun
 from ivy_async._snapshot import TickStatistics
 
@@ -28,6 +29,11 @@ if TYPE_CHECKING:
 __all__ = ["Ticker"]
 
 logger = logging.getLogger("ivy_async")
+
+_NO_TICK = (
+    "no tick happened (nothing was polled, released or stepped); the next tick reads it again"
+)
+_STOPPED = "the scheduler stops (every run ends with its hooks)"
 
 
 class Ticker:
@@ -77,12 +83,13 @@ class Ticker:
     async def tick(self) -> None:
         """One tick (see the module docstring)."""
         kernel = self._kernel
-        sched = kernel.sched
         lifecycle = kernel.lifecycle
         ledger = kernel.ledger
         jobs = lifecycle.drain_jobs  # the host runs them itself (see Ledger.quiet)
+        # A clock that cannot be read makes no tick at all (ClockError): nothing is polled,
+        # released or stepped, and the next tick reads it again.
+        tick_time = kernel.read_clock("Scheduler.tick", _NO_TICK)
         self.ticking = True
-        tick_time = sched.time
         started = perf_counter()
         self._slowest.clear()
         try:
@@ -91,7 +98,7 @@ class Ticker:
             yielded = await ledger.quiet(jobs)  # start segments of runs started so far
             kernel.in_step = True
             try:
-                now = sched.time
+                now = kernel.now()
                 due: list[Run] = []
                 held = kernel.record.enter("wait_until predicates", None)
                 try:
@@ -146,34 +153,56 @@ class Ticker:
         fatal = kernel.fatal
         with kernel.loop_scope:
             try:
-                # Tick k is due at anchor + k * period, computed exactly (TickGrid): never
-                # summed, so the grid does not drift, nor multiplied in floats, which is a hair
-                # off at some ticks (23 * (1 / 60) < 23 / 60): virtual time lands exactly on
-                # the grid, and a sleep of a whole number of periods ends at its tick.
-                grid = TickGrid(clock.now(), period)
-                k = 0
-                while fatal.exc is None:
-                    await self.tick()
-                    if self.last > period:
-                        self._report_overrun(period)
-                    k += 1
-                    now = clock.now()
-                    late = now - grid.at(k)
-                    if late > 0:
-                        # Keep the phase, skip the missed ticks: never run ticks back to back.
-                        if late > period and self.last <= period:
-                            self._report_clock_step(late)  # not a slow tick: time jumped
-                        k = grid.first_after(now)
-                    elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
-                        # The clock stepped back: waiting for the old grid would stall the loop
-                        # for the size of the step. Start a new grid at the new time instead.
-                        self._report_clock_step(late + period)
-                        grid, k = TickGrid(now, period), 1
-                    await clock.sleep_until(grid.at(k))
+                await self._loop(clock, period)
+            except ClockError as error:
+                # No time, no tick: stop the scheduler as a Ctrl+C would (every run ends with
+                # its hooks), and the block raises this. Never retried in a loop: that spins.
+                fatal.abort(error, why=str(error))
             except BaseException as exc:
                 if not fatal.stops_program(exc):
                     raise
                 fatal.abort(exc)  # a clock or user code in the tick raised it: stop the program
+
+    async def _loop(self, clock: Clock, period: float) -> None:
+        """`periodic`'s loop: tick on the grid, until the program stops."""
+        kernel = self._kernel
+        fatal = kernel.fatal
+        what = "the periodic loop"
+
+        def read(what: str) -> float:
+            return kernel.read_clock(what, _STOPPED)
+
+        # Tick k is due at anchor + k * period, computed exactly (TickGrid): never summed, so
+        # the grid does not drift, nor multiplied in floats, which is a hair off at some ticks
+        # (23 * (1 / 60) < 23 / 60): virtual time lands exactly on the grid, and a sleep of a
+        # whole number of periods ends at its tick.
+        grid = TickGrid(read(what), period)
+        k = 0
+        while fatal.exc is None:
+            await self.tick()
+            if self.last > period:
+                self._report_overrun(period)
+            k += 1
+            now = read(what)
+            late = now - grid.at(k)
+            if late > 0:
+                # Keep the phase, skip the missed ticks: never run ticks back to back.
+                if late > period and self.last <= period:
+                    self._report_clock_step(late)  # not a slow tick: time jumped
+                k = grid.first_after(now)
+            elif late < -1.5 * period:  # (a tolerance for rounding on the grid)
+                # The clock stepped back: waiting for the old grid would stall the loop for
+                # the size of the step. Start a new grid at the new time instead.
+                self._report_clock_step(late + period)
+                grid, k = TickGrid(now, period), 1
+            try:
+                await clock.sleep_until(grid.at(k))
+            except Exception as exc:
+                raise ClockError(
+                    f"{what}: the clock {clock!r} raised {type(exc).__name__} in "
+                    f"sleep_until: {exc}; {_STOPPED}",
+                    clock,
+                ) from exc
 
     def _report_overrun(self, period: float) -> None:
         self.overruns += 1

@@ -193,10 +193,9 @@ class Kernel:
         reads a time that is not finite, the last good one (the fault is logged once, until
         the clock reads well again). Never raises for the clock: the decisions that stamp
         their time with this must not be left half made by a failing clock."""
-        clock = self.clock
         now: Any = _UNREAD
         try:
-            now = clock.now()
+            now = self.clock.now()
             if now - now == 0:  # a finite time (NaN and the infinities give NaN)
                 if self.clock_fault is not None:
                     self._clock_reads_again(now)

@@ -199,7 +199,7 @@ class Lifecycle:
         kernel = self._kernel
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
-        run._rec.since = now = kernel.sched.time if now is None else now
+        run._rec.since = now = kernel.now() if now is None else now
         run._rec.epoch += 1
         run.blocked_by = None
         epoch = run._rec.epoch
@@ -232,7 +232,7 @@ class Lifecycle:
         """Decide that ``run`` is suspended; its suspension hooks follow as a job."""
         kernel = self._kernel
         run.state = RunState.SUSPENDED
-        run._rec.since = now = kernel.sched.time if now is None else now
+        run._rec.since = now = kernel.now() if now is None else now
         run._rec.epoch += 1
         run._rec.paused = True
         kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
@@ -289,7 +289,7 @@ class Lifecycle:
         if prev is not _RUNNING and prev is not _SUSPENDED and prev is not _QUEUED:
             return  # over already
         run.state = state
-        run._rec.since = now = kernel.sched.time if now is None else now
+        run._rec.since = now = kernel.now() if now is None else now
         run._rec.epoch += 1
         run._rec.end_condition = condition
         if kernel.live.get(run.command) is run:
@@ -332,7 +332,7 @@ class Lifecycle:
         if events:
             events.emit(
                 Failed(
-                    self._kernel.sched.time,
+                    self._kernel.now(),
                     run,
                     exception=exc,
                     where=run._scheduled_at,
@@ -355,7 +355,7 @@ class Lifecycle:
         )
         events = self._kernel.events
         if what != "failed" and events:
-            events.emit(HookFailed(self._kernel.sched.time, run, what=what, exception=exc))
+            events.emit(HookFailed(self._kernel.now(), run, what=what, exception=exc))
         if isinstance(exc, Exception):
             self.keep_failure(exc)  # a BaseException is raised as itself (see Fatal)
 
@@ -454,7 +454,7 @@ class Lifecycle:
             kernel.record.leave(held)
         run._rec.activation = activation
         if kernel.events:
-            kernel.events.emit(Started(kernel.sched.time, run))
+            kernel.events.emit(Started(kernel.now(), run))
         if activation.body is not None:
             strand = Strand(run)
             kernel.ledger.owe_slice(strand)  # the start segment
@@ -578,7 +578,7 @@ class Lifecycle:
             activation = run._rec.activation
             if activation is not None and activation.program is not None:
                 wake_at = run._rec.wake_at
-                if wake_at is None or wake_at <= kernel.sched.time:
+                if wake_at is None or wake_at <= kernel.now():
                     kernel.step_active[run] = None
                 else:
                     run._rec.timer = kernel.timers.wake_run_at(run, wake_at)

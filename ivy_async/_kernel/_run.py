@@ -179,7 +179,7 @@ class Run:
         self._requires: frozenset[Hashable] = command.requires
         self._priority = command.priority
         self._scheduled_at = scheduled_at
-        self._rec = RunRecord(since=kernel.sched.time if since is None else since)
+        self._rec = RunRecord(since=kernel.now() if since is None else since)
         """The kernel's own record of this run (only the kernel reads and writes it)."""
 
     @property

@@ -221,7 +221,7 @@ class Ticker:
         if events:
             events.emit(
                 TickOverrun(
-                    self._kernel.sched.time,
+                    self._kernel.now(),
                     None,
                     tick=self.count,
                     period=period,
@@ -231,7 +231,7 @@ class Ticker:
             )
 
     def _report_clock_step(self, step: float) -> None:
-        event = ClockStep(self._kernel.sched.time, None, step=step)
+        event = ClockStep(self._kernel.now(), None, step=step)
         logger.warning("%s", event)
         if self._kernel.events:
             self._kernel.events.emit(event)

@@ -109,7 +109,12 @@ from ivy_async._errors import ClockError
 from ivy_async.testing import VirtualClock
 
 backend, mode = sys.argv[1], sys.argv[2]
-FAULTS = {"raise": OSError("encoder clock unplugged"), "nan": math.nan, "inf": math.inf}
+FAULTS = {
+    "raise": OSError("encoder clock unplugged"),
+    "nan": math.nan,
+    "inf": math.inf,
+    "sleep": "sleep",
+}
 
 
 class FlakyClock:
@@ -120,10 +125,10 @@ class FlakyClock:
     def now(self):
         if isinstance(self.fault, BaseException):
             raise self.fault
-        return self.t if self.fault is None else self.fault
+        return self.t if self.fault in (None, "sleep") else self.fault
 
     async def sleep_until(self, deadline):
-        if mode == "sleep":
+        if self.fault == "sleep":
             raise OSError("timer gone")
         self.t = max(self.t, self.t if self.fault is not None else deadline)
         await anyio.lowlevel.checkpoint()
@@ -134,6 +139,7 @@ class FlakyClock:
 
 clock = FlakyClock()
 ends = []
+steps = []
 
 
 def ending(name):
@@ -153,8 +159,10 @@ async def hold(ctx):
 
 
 async def main():
+    global steps
     sched = Scheduler(period=0.02, clock=clock)
-    ticks_at_fault = None
+    sched.events.subscribe(lambda event: isinstance(event, ClockStep) and steps.append(event))
+    ticks_at_fault = 0
     try:
         async with sched:
             sched.schedule(Command(hold, name="arm", requires=("arm",), on_end=ending("arm"),
@@ -163,7 +171,7 @@ async def main():
             sched.schedule(Command(hold, name="score", requires=("arm",), priority=1,
                                    on_end=ending("score")))
             sched.schedule(Command(drive, name="drive", on_end=ending("drive")))
-            while clock.fault is None and mode != "sleep":
+            while clock.fault is None:
                 await anyio.lowlevel.checkpoint()
             ticks_at_fault = sched.statistics().ticks.count
             await anyio.sleep(5)
@@ -171,9 +179,9 @@ async def main():
     except ClockError as error:
         print("ClockError:", error)
         print("cause:", type(error.__cause__).__name__)
-    spun = (sched.statistics().ticks.count - ticks_at_fault) if ticks_at_fault else 0
-    print("ticks after the fault:", spun)
+    print("ticks after the fault:", sched.statistics().ticks.count - ticks_at_fault)
     print("ends:", sorted(ends))
+    print("clock steps reported:", steps)
 
 
 anyio.run(main, backend=backend)
@@ -193,35 +201,27 @@ def run_robot(tmp_path: Path, backend: str, mode: str) -> list[str]:
     return done.stdout.splitlines()
 
 
-@pytest.mark.parametrize("mode", ["raise", "nan", "inf"])
+@pytest.mark.parametrize("mode", ["raise", "nan", "inf", "sleep"])
 def test_a_failing_clock_stops_the_periodic_loop_with_every_end_hook_run(
     anyio_backend: str, tmp_path: Path, mode: str
 ) -> None:
     out = run_robot(tmp_path, anyio_backend, mode)
     said = {
         "raise": "raised OSError: encoder clock unplugged",
-        "nan": "read nan",
-        "inf": "read inf",
+        "nan": "read nan, not a finite time",
+        "inf": "read inf, not a finite time",
+        "sleep": "raised OSError in sleep_until: timer gone",
     }
     assert out[0].startswith("ClockError: the periodic loop: the clock FlakyClock() ")
     assert said[mode] in out[0]
     assert out[0].endswith("the scheduler stops (every run ends with its hooks)")
-    assert out[1] == ("cause: OSError" if mode == "raise" else "cause: NoneType")
+    assert out[1] == ("cause: NoneType" if mode in ("nan", "inf") else "cause: OSError")
     assert out[2] in ("ticks after the fault: 0", "ticks after the fault: 1")  # never a spin
     # Every started run ends once with its hooks: the suspended one, the running ones.
     assert out[3] == "ends: ['arm INTERRUPTED', 'arm SUSPENDED', 'drive INTERRUPTED', " + (
         "'score INTERRUPTED']"
     )
-
-
-def test_a_clock_whose_sleep_raises_stops_the_periodic_loop(
-    anyio_backend: str, tmp_path: Path
-) -> None:
-    out = run_robot(tmp_path, anyio_backend, "sleep")
-    assert out[0].startswith("ClockError: the periodic loop: the clock FlakyClock() raised ")
-    assert "OSError in sleep_until: timer gone" in out[0]
-    assert out[1] == "cause: OSError"
-    assert out[3].startswith("ends: ['arm INTERRUPTED', 'arm SUSPENDED'")
+    assert out[4] == "clock steps reported: []"  # nor a bogus step
 
 
 # -- manual ticking --------------------------------------------------------------------------------

@@ -3,12 +3,14 @@
 A body (and its hooks) runs on its own run's scheduler, whichever task ran the queued job that
 started it: the host of another scheduler nested inside the block, or a task older than the
 block. A host call (``tick()``, ``settle()``) makes its scheduler current for the user code it
-runs inline (step programs, sync hooks) and gives the caller's back when it returns.
+runs inline (step programs, sync hooks) and gives the caller's back when it returns; a body's
+``settle()`` of another scheduler waits for that scheduler's effects, not its own.
 """
 
 from __future__ import annotations
 
 import anyio
+import anyio.lowlevel
 import pytest
 
 from ivy_async import (
@@ -114,3 +116,27 @@ async def test_hooks_and_step_programs_run_on_their_own_scheduler() -> None:
     assert seen
     assert {sched for _, sched in seen} == {outer}
     assert {what for what, _ in seen} >= {"end SUSPENDED", "step"}
+
+
+async def test_a_body_that_settles_another_scheduler_waits_for_that_ones_effects() -> None:
+    log: list[str] = []
+    outer, inner = manual(), manual()
+
+    async def on_outer(ctx: Context) -> None:
+        log.append("outer start")
+        await ctx.tick()
+
+    async def on_inner(ctx: Context) -> None:
+        outer.schedule(Command(on_outer, name="on outer"))
+        await outer.settle()  # the other scheduler's settle: its start segment has run
+        log.append("inner after outer.settle")
+        await ctx.tick()
+
+    with anyio.fail_after(LIMIT):
+        async with outer, inner:
+            inner.schedule(Command(on_inner, name="on inner"))
+            await inner.settle()  # (the other scheduler's settle is a foreign await to this one)
+            while len(log) < 2:
+                await anyio.lowlevel.checkpoint()
+            assert log == ["outer start", "inner after outer.settle"]
+            assert outer.statistics().owed == 0

@@ -288,8 +288,9 @@ class Kernel:
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         lifecycle = self.lifecycle
-        if caller is not None and caller.strand is not None:
-            # From a body: every effect but this very slice (see Ledger.settle_inside).
+        if caller is not None and caller.strand is not None and caller.run._kernel is self:
+            # From a body: every effect but this very slice (see Ledger.settle_inside). A body
+            # of another scheduler waits as a hook's task does: its slice is not this one's.
             if await self.ledger.settle_inside(caller.strand, lifecycle.serve_freed):
                 lifecycle.raise_failure()
             return

@@ -331,6 +331,37 @@ async def test_decisions_and_the_shutdown_with_a_failing_clock_end_every_run_onc
 
 
 @pytest.mark.anyio
+async def test_a_clock_that_fails_while_the_loop_sleeps_stops_the_loop_before_a_tick() -> None:
+    clock = FlakyClock()
+    sleeps = [0]
+    ticks: list[int] = []
+
+    async def sleep_until(deadline: float) -> None:
+        sleeps[0] += 1
+        clock.t = deadline
+        if sleeps[0] == 3:
+            clock.fault = OSError("gone while asleep")  # read first by the next tick
+        await anyio.lowlevel.checkpoint()
+
+    clock.sleep_until = sleep_until  # type: ignore[method-assign]
+
+    async def body(ctx: Context) -> None:
+        while True:
+            await ctx.tick()
+            ticks.append(1)
+
+    with anyio.fail_after(LIMIT):
+        with pytest.raises(
+            ClockError, match=r"^the periodic loop: the clock FlakyClock\(\) raised"
+        ):
+            async with Scheduler(period=0.02, clock=clock) as sched:
+                sched.schedule(Command(body, name="drive"))
+                await anyio.sleep_forever()  # the stop interrupts it
+    assert sched.statistics().ticks.count == 3  # and no tick after the fault
+    assert len(ticks) == 3
+
+
+@pytest.mark.anyio
 async def test_a_periodic_block_raises_the_clock_error_after_every_run_ended() -> None:
     clock = FlakyClock()
     seen: list[EndCondition] = []

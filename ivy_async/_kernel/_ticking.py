@@ -34,6 +34,7 @@ _NO_TICK = (
     "no tick happened (nothing was polled, released or stepped); the next tick reads it again"
 )
 _STOPPED = "the scheduler stops (every run ends with its hooks)"
+_LOOP = "the periodic loop"
 
 
 class Ticker:
@@ -42,6 +43,7 @@ class Ticker:
     __slots__ = (
         "_kernel",
         "_slowest",
+        "_without_clock",
         "count",
         "last",
         "max",
@@ -67,6 +69,10 @@ class Ticker:
         self.max = 0.0
         self.overruns = 0
         self._slowest: list[tuple[float, str]] = []
+        # What a tick that cannot read the clock is, and what follows (see `tick`).
+        self._without_clock = (
+            ("Scheduler.tick", _NO_TICK) if self.period is None else (_LOOP, _STOPPED)
+        )
 
     def statistics(self) -> TickStatistics:
         """The tick statistics of now."""
@@ -87,8 +93,8 @@ class Ticker:
         ledger = kernel.ledger
         jobs = lifecycle.drain_jobs  # the host runs them itself (see Ledger.quiet)
         # A clock that cannot be read makes no tick at all (ClockError): nothing is polled,
-        # released or stepped, and the next tick reads it again.
-        tick_time = kernel.read_clock("Scheduler.tick", _NO_TICK)
+        # released or stepped; by hand the next tick reads it again, the periodic loop stops.
+        tick_time = kernel.read_clock(*self._without_clock)
         self.ticking = True
         started = perf_counter()
         self._slowest.clear()
@@ -167,23 +173,22 @@ class Ticker:
         """`periodic`'s loop: tick on the grid, until the program stops."""
         kernel = self._kernel
         fatal = kernel.fatal
-        what = "the periodic loop"
 
-        def read(what: str) -> float:
-            return kernel.read_clock(what, _STOPPED)
+        def read() -> float:
+            return kernel.read_clock(_LOOP, _STOPPED)
 
         # Tick k is due at anchor + k * period, computed exactly (TickGrid): never summed, so
         # the grid does not drift, nor multiplied in floats, which is a hair off at some ticks
         # (23 * (1 / 60) < 23 / 60): virtual time lands exactly on the grid, and a sleep of a
         # whole number of periods ends at its tick.
-        grid = TickGrid(read(what), period)
+        grid = TickGrid(read(), period)
         k = 0
         while fatal.exc is None:
             await self.tick()
             if self.last > period:
                 self._report_overrun(period)
             k += 1
-            now = read(what)
+            now = read()
             late = now - grid.at(k)
             if late > 0:
                 # Keep the phase, skip the missed ticks: never run ticks back to back.
@@ -199,7 +204,7 @@ class Ticker:
                 await clock.sleep_until(grid.at(k))
             except Exception as exc:
                 raise ClockError(
-                    f"{what}: the clock {clock!r} raised {type(exc).__name__} in "
+                    f"{_LOOP}: the clock {clock!r} raised {type(exc).__name__} in "
                     f"sleep_until: {exc}; {_STOPPED}",
                     clock,
                 ) from exc

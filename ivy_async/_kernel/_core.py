@@ -13,6 +13,8 @@ What the rest of ivy_async may use of the kernel is the door: the methods of thi
 
 from __future__ import annotations
 
+import contextvars
+import logging
 from collections.abc import Callable, Coroutine, Hashable
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +22,9 @@ import anyio
 import anyio.lowlevel
 
 from ivy_async._arbiter import Arbiter
+from ivy_async._current import scheduler_var
 from ivy_async._enums import RunState
+from ivy_async._errors import ClockError
 from ivy_async._events import EventBus
 from ivy_async._protocols import listen
 from ivy_async._snapshot import SchedulerStatistics
@@ -48,6 +52,10 @@ if TYPE_CHECKING:
 
 __all__ = ["ContextFactory", "Kernel"]
 
+logger = logging.getLogger("ivy_async")
+
+_UNREAD: Any = object()  # (the clock has not returned yet)
+
 ContextFactory = Callable[["Run", "Strand"], Any]
 """Makes what a body receives (`ivy_async.Context`) for a run's strand: given by the scheduler,
 so the kernel starts bodies without knowing the floors above it."""
@@ -62,6 +70,8 @@ class Kernel:
         "call_soon",
         "cancel_scope",
         "cancelled_exc",
+        "clock",
+        "clock_fault",
         "closing",
         "events",
         "fatal",
@@ -70,6 +80,7 @@ class Kernel:
         "hook_timeout",
         "hooks",
         "in_step",
+        "last_time",
         "ledger",
         "lifecycle",
         "live",
@@ -93,6 +104,7 @@ class Kernel:
         self,
         sched: Scheduler,
         *,
+        clock: Clock,
         period: float | None,
         hook_timeout: float,
         slow_threshold: float,
@@ -103,6 +115,12 @@ class Kernel:
         self.sched = sched
         """The facade: its ``time``, and the scheduler a run's code sees."""
         self.events: EventBus  # set by `build`: the bus needs the kernel's abort first
+        self.clock = clock
+        """Where the scheduler's time comes from: read through `now` and `read_clock` only."""
+        self.last_time = 0.0
+        """The clock's last good reading: the scheduler's time while the clock fails."""
+        self.clock_fault: ClockError | None = None
+        """What the last reading of the clock went wrong with (None: it read well)."""
         self.period = period
         """The periodic loop's period (None: ticked by hand). Only then are slices timed."""
         self.hook_timeout = hook_timeout
@@ -168,6 +186,62 @@ class Kernel:
         kernel.events = EventBus(on_fatal=fatal.abort)
         return kernel
 
+    # -- time ------------------------------------------------------------------------------------
+
+    def now(self) -> float:
+        """The scheduler's time (``Scheduler.time``): the clock's reading, or, when it raises or
+        reads a time that is not finite, the last good one (the fault is logged once, until
+        the clock reads well again). Never raises for the clock: the decisions that stamp
+        their time with this must not be left half made by a failing clock."""
+        now: Any = _UNREAD
+        try:
+            now = self.clock.now()
+            if now - now == 0:  # a finite time (NaN and the infinities give NaN)
+                if self.clock_fault is not None:
+                    self._clock_reads_again(now)
+                self.last_time = now
+                return now  # type: ignore[no-any-return]
+        except Exception as exc:
+            self._clock_failed(exc if now is _UNREAD else None, now)
+            return self.last_time
+        except BaseException as exc:
+            fatal = self.fatal
+            if not fatal.stops_program(exc):
+                raise
+            fatal.abort(exc)  # Ctrl+C inside the clock: stop, with the last time read
+            return self.last_time
+        self._clock_failed(None, now)
+        return self.last_time
+
+    def read_clock(self, what: str, then: str) -> float:
+        """The clock's reading, for what cannot go on without one (a tick, the periodic loop):
+        raises `ClockError` (naming ``what``, the clock, its fault and ``then``, what happens
+        now) when it fails."""
+        now = self.now()
+        fault = self.clock_fault
+        if fault is not None:
+            raise ClockError(f"{what}: {fault}; {then}", self.clock) from fault.__cause__
+        return now
+
+    def _clock_failed(self, exc: Exception | None, value: object) -> None:
+        clock = self.clock
+        if exc is not None:
+            fault = ClockError(f"the clock {clock!r} raised {type(exc).__name__}: {exc}", clock)
+            fault.__cause__ = exc
+        else:
+            fault = ClockError(f"the clock {clock!r} read {value!r}, not a finite time", clock)
+        if self.clock_fault is None:
+            logger.error(
+                "%s; the scheduler's time holds at %.3f s until it reads again",
+                fault,
+                self.last_time,
+            )
+        self.clock_fault = fault
+
+    def _clock_reads_again(self, now: float) -> None:
+        logger.warning("the clock %r reads again (%.3f s)", self.clock, now)
+        self.clock_fault = None
+
     # -- entry and exit --------------------------------------------------------------------------
 
     async def open(self) -> Backend:
@@ -214,12 +288,14 @@ class Kernel:
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         lifecycle = self.lifecycle
-        if caller is not None and caller.strand is not None:
-            # From a body: every effect but this very slice (see Ledger.settle_inside).
+        if caller is not None and caller.strand is not None and caller.run._kernel is self:
+            # From a body: every effect but this very slice (see Ledger.settle_inside). A body
+            # of another scheduler waits as a hook's task does: its slice is not this one's.
             if await self.ledger.settle_inside(caller.strand, lifecycle.serve_freed):
                 lifecycle.raise_failure()
             return
         fatal.host_calls += 1
+        token = self._be_current()
         try:
             lifecycle.serve_freed()
             # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
@@ -227,6 +303,8 @@ class Kernel:
                 await anyio.lowlevel.checkpoint()
         finally:
             fatal.host_calls -= 1
+            if token is not None:
+                scheduler_var.reset(token)
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         lifecycle.raise_failure()
@@ -237,13 +315,25 @@ class Kernel:
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         fatal.host_calls += 1
+        token = self._be_current()
         try:
             await self.ticker.tick()
         finally:
             fatal.host_calls -= 1
+            if token is not None:
+                scheduler_var.reset(token)
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         self.lifecycle.raise_failure()
+
+    def _be_current(self) -> contextvars.Token[Scheduler | None] | None:
+        """For a host call: this scheduler is ``current_scheduler()`` while it runs, for the
+        user code it runs inline (sync hooks, step programs, bindings) and the bodies it
+        starts, even from a task inside another scheduler's block or older than this one's.
+        Returns what undoes it (None: it was current already)."""
+        if scheduler_var.get() is self.sched:
+            return None
+        return scheduler_var.set(self.sched)
 
     def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:
         """On entry: the backend's gate, timers, spawns, events and cancellation from now on."""
@@ -264,8 +354,9 @@ class Kernel:
         if self.backend is not None:
             await self.backend.join(self.tasks)
 
-    def statistics(self) -> SchedulerStatistics:
-        """Counts of now: ticks, runs, tables and owed work (``Scheduler.statistics``)."""
+    def statistics(self, *, bindings: int, closed: bool) -> SchedulerStatistics:
+        """Counts of now: ticks, runs, tables and owed work (``Scheduler.statistics``, which
+        knows its ``bindings`` and whether it is ``closed``)."""
         running = suspended = queued = 0
         for run in self.live.values():
             state = run.state
@@ -288,6 +379,12 @@ class Kernel:
             sleeping=tables["timers"],
             predicates=tables["predicates"],
             jobs=len(self.lifecycle.jobs),
+            parked_withdrawn=self.gate.withdrawn,
+            sleeping_withdrawn=tables["timers_withdrawn"],
+            predicates_withdrawn=tables["predicates_withdrawn"],
+            bindings=bindings,
+            closing=self.closing and not closed,
+            closed=closed,
         )
 
     # -- the door: what the rest of ivy_async may ask of the kernel -------------------------------

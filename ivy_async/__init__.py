@@ -24,6 +24,7 @@ from ._enums import ConflictBehavior as ConflictBehavior
 from ._enums import EndCondition as EndCondition
 from ._enums import InterruptedBehavior as InterruptedBehavior
 from ._enums import RunState as RunState
+from ._errors import ClockError as ClockError
 from ._errors import CommandTypeError as CommandTypeError
 from ._errors import CompositionError as CompositionError
 from ._errors import HookTimeoutError as HookTimeoutError
@@ -54,6 +55,7 @@ __all__ = (
     "Binding",
     "BlockedBehavior",
     "Clock",
+    "ClockError",
     "Command",
     "CommandTypeError",
     "CompositionError",

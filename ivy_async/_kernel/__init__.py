@@ -20,8 +20,9 @@ one place it is documented; nothing else of the package is for use outside it.
 
 - `kernel_of(scheduler)` and `kernel_of_run(run)`: a scheduler's `Kernel`; `scheduler_of(run)`:
   the scheduler a run belongs to; `backend_of(scheduler)`: its backend (``None`` before entry).
-- On a `Kernel` (see its "door" section): ``add_pre_tick(fn) -> remove`` (bindings, default
-  commands, mirrors, replays: called at the start of every tick), ``pre_tick_hooks()``,
+- On a `Kernel` (see its "door" section): ``add_pre_tick(fn, first=False) -> remove`` (bindings,
+  default commands, mirrors, replays: called at the start of every tick; ``first`` puts it
+  before the others, as a replay log's cycle must be), ``pre_tick_hooks()``,
   ``start_service(fn, *args, name=...)`` (a task that runs no command code), ``spawn(fn, *args,
   name=...)`` (a run's task, through the backend), ``report(run, what, exc)``,
   ``keep_failure(exc)``, ``abort(exc, run=None)``, ``accepting()``, ``is_paused(run)``,

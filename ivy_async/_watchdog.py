@@ -96,6 +96,7 @@ from collections.abc import Awaitable, Callable, Generator
 from dataclasses import dataclass
 from importlib.util import find_spec
 from time import perf_counter
+from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from ._errors import (
@@ -545,28 +546,21 @@ class Watchdog:
 
     def _deliver_interrupt(self, who: Run | str, since: float, now: float, at: float) -> bool:
         """Raise ``KeyboardInterrupt`` in the loop thread if it is still in this hold's user code
-        (the protocol of `_raise`); True if it was raised."""
+        (the protocol of `_raise_if`); True if it was raised."""
         # A frame of the standard library on top may be a finaliser's: only a user frame will do,
         # until the hold has outlasted another grace (then any user code under it).
         strict = now - max(at, since) < 2 * INTERRUPT_GRACE
-        thread = self._loop_thread
-        raise_in = ctypes.pythonapi.PyThreadState_SetAsyncExc
-        args = (ctypes.c_ulong(thread), ctypes.py_object(KeyboardInterrupt))
-        safe = sys.getswitchinterval() / 5
-        with self._lock:
-            time.sleep(0.0001)  # give the GIL up, so as to hold it afresh
-            fresh = perf_counter()
-            frame = sys._current_frames().get(thread)
-            if self._stopped or self.who is not who or self.since != since or frame is None:
+
+        def ready(frame: FrameType | None) -> bool:
+            if frame is None:
                 return False
             if strict:
-                if _kind(frame.f_code.co_filename) not in (_USER, _INSTALLED):
-                    return False
-            elif not site_of(frame).raisable:
-                return False
-            if perf_counter() - fresh > safe:
-                return False
-            raise_in(*args)  # nothing between the clock's read and here can hand the GIL over
+                return _kind(frame.f_code.co_filename) in (_USER, _INSTALLED)
+            return site_of(frame).raisable
+
+        frame = self._raise_if(KeyboardInterrupt, who, since, ready)
+        if frame is None:
+            return False
         site = site_of(frame)
         logger.warning(
             "Ctrl+C: %s held the event loop, so the interrupt could not arrive; raised "
@@ -595,7 +589,34 @@ class Watchdog:
         )
 
     def _raise(self, report: _Report, held: float) -> bool:
-        """Raise StallError in the loop thread if it is still in this hold's user code.
+        """Raise StallError in the loop thread if it is still in this hold's user code (the
+        protocol of `_raise_if`); True if it was raised."""
+        run = report.run
+        if run is None:
+            return False  # tick work of no run: there is no command to fail
+        thread = self._loop_thread
+
+        def ready(frame: FrameType | None) -> bool:
+            site = site_of(frame)
+            if not site.raisable:
+                return False  # in ivy_async's or the event loop's code now: next time
+            details = (run.command.name, report.what, site.where, site.function, site.via, held)
+            leave_stall_details(thread, details)
+            return True
+
+        undo = functools.partial(withdraw_stall_details, thread)
+        return self._raise_if(StallError, run, report.since, ready, undo) is not None
+
+    def _raise_if(
+        self,
+        exc: type[BaseException],
+        who: Run | str,
+        since: float,
+        ready: Callable[[FrameType | None], bool],
+        undo: Callable[[], object] | None = None,
+    ) -> FrameType | None:
+        """Raise ``exc`` in the loop thread if it still runs the hold of ``who`` begun at
+        ``since`` and ``ready(its innermost frame)`` says yes; the frame if it was raised.
 
         A raise cannot be taken back: ``PyThreadState_SetAsyncExc`` with NULL clears the
         thread's exception, but CPython (3.11, 3.12) then keeps its interpreter-wide "an
@@ -603,30 +624,25 @@ class Watchdog:
         every thread spins on it at its next instruction, for good. So the checks come first,
         with the loop thread unable to run until the raise: this thread takes the GIL afresh
         (the loop thread cannot be handed it back before a switch interval, 5 ms, has passed),
-        looks, and raises only if the looking took less than a fifth of that.
+        looks, and raises only if the looking took less than a fifth of that (else ``undo()``
+        takes back what ``ready`` left for the raise).
         """
-        run = report.run
-        if run is None:
-            return False  # tick work of no run: there is no command to fail
         thread = self._loop_thread
         raise_in = ctypes.pythonapi.PyThreadState_SetAsyncExc
-        args = (ctypes.c_ulong(thread), ctypes.py_object(StallError))
+        args = (ctypes.c_ulong(thread), ctypes.py_object(exc))
         safe = sys.getswitchinterval() / 5
         with self._lock:
             time.sleep(0.0001)  # give the GIL up, so as to hold it afresh
             fresh = perf_counter()
-            site = site_of(sys._current_frames().get(thread))
-            if self._stopped or self.who is not run or self.since != report.since:
-                return False
-            if not site.raisable:
-                return False  # in ivy_async's or the event loop's code now: next time
-            details = (run.command.name, report.what, site.where, site.function, site.via, held)
-            leave_stall_details(thread, details)
+            frame = sys._current_frames().get(thread)
+            if self._stopped or self.who is not who or self.since != since or not ready(frame):
+                return None
             if perf_counter() - fresh > safe:  # slowed down (a tracer, a descheduled thread)
-                withdraw_stall_details(thread)
-                return False
+                if undo is not None:
+                    undo()
+                return None
             raise_in(*args)  # nothing between the clock's read and here can hand the GIL over
-        return True
+        return frame
 
 
 class Unwatched:

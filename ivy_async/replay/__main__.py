@@ -223,7 +223,7 @@ def _replay_and_compare(args: argparse.Namespace) -> int:
         return BAD
     try:
         log = replay(log_path, output=out, partial=args.partial)
-    except (ReplayError, IvyError) as exc:
+    except IvyError as exc:  # ReplayError among them
         print(f"error: {exc}", file=sys.stderr)
         return BAD
     if not args.no_progress and log.cycles > LONG_LOG:

@@ -65,7 +65,16 @@ class Verdict(enum.Enum):
 
 
 class Arbiter:
-    __slots__ = ("_arrivals", "_lines", "_older", "_waiting", "_wanted", "draining", "owner")
+    __slots__ = (
+        "_arrival",
+        "_arrivals",
+        "_lines",
+        "_older",
+        "_waiting",
+        "_wanted",
+        "draining",
+        "owner",
+    )
 
     def __init__(self) -> None:
         self.owner: dict[Hashable, Run] = {}
@@ -75,6 +84,8 @@ class Arbiter:
         self._waiting: dict[Run, Hashable | None] = {}
         self._lines: dict[Hashable, _Line] = {}
         self._wanted: dict[Hashable, int] = {}  # how many waiters want each requirement
+        # Every waiter's arrival in the line (its place among equal priorities).
+        self._arrival: dict[Run, int] = {}
         self._arrivals = 0
 
     # -- the decision table -------------------------------------------------------------------
@@ -108,8 +119,9 @@ class Arbiter:
 
     # -- ownership ------------------------------------------------------------------------------
 
-    def claim(self, run: Run) -> list[Run]:
-        """Give ``run`` its requirements; return the not-yet-stopped runs it must wait for."""
+    def claim(self, run: Run, still_draining: bool = False) -> list[Run]:
+        """Give ``run`` its requirements; return the not-yet-stopped runs it must wait for
+        (itself too if it is ``still_draining``: its own suspension hook has not run yet)."""
         preds: dict[Run, None] = {}
         draining = self.draining
         for req in run._requires:
@@ -120,7 +132,7 @@ class Arbiter:
                 older = self._older.get(req)
                 if older:
                     preds.update(older)
-        if run._rec.draining:
+        if still_draining:
             preds[run] = None  # its own suspension hook has not run yet
         return list(preds)
 
@@ -162,7 +174,7 @@ class Arbiter:
     def enqueue(self, run: Run) -> None:
         """``run`` joins the line (queued, or just suspended) behind every waiter already in it."""
         self._arrivals += 1
-        run._rec.seq = self._arrivals
+        self._arrival[run] = self._arrivals
         wanted = self._wanted
         for req in run._requires:
             wanted[req] = wanted.get(req, 0) + 1
@@ -181,6 +193,7 @@ class Arbiter:
         if run not in waiting:
             return
         parked = waiting.pop(run)
+        del self._arrival[run]
         wanted = self._wanted
         for req in run._requires:
             left = wanted[req] - 1
@@ -201,7 +214,8 @@ class Arbiter:
 
     def waiting(self) -> list[Run]:
         """Every waiter, in the order it would be served."""
-        return sorted(self._waiting, key=_line_order)
+        arrival = self._arrival
+        return sorted(self._waiting, key=lambda run: (-run._priority, arrival[run]))
 
     def is_wanted(self, req: Hashable) -> bool:
         return req in self._wanted
@@ -266,7 +280,7 @@ class Arbiter:
         if line is None:
             line = self._lines[req] = _Line()
         line.live += 1
-        heapq.heappush(line.heap, (-run._priority, run._rec.seq, run))
+        heapq.heappush(line.heap, (-run._priority, self._arrival[run], run))
 
     def _push_front(
         self, fronts: list[tuple[int, int, Hashable]], req: Hashable, line: _Line
@@ -284,7 +298,7 @@ class Arbiter:
     def _parked_here(self, entry: tuple[int, int, Run], req: Hashable) -> bool:
         """Is ``entry`` of ``req``'s line live (its waiter is still parked there, since then)?"""
         run = entry[2]
-        return run._rec.seq == entry[1] and self._waiting.get(run, _NOWHERE) == req
+        return self._arrival.get(run) == entry[1] and self._waiting.get(run, _NOWHERE) == req
 
     def table_sizes(self) -> dict[str, int]:
         """The size of every table that could grow (for the soak and the stateful suite)."""
@@ -293,6 +307,7 @@ class Arbiter:
             "draining": len(self.draining),
             "older": len(self._older),
             "waiting": len(self._waiting),
+            "arrivals": len(self._arrival),
             "wanted": len(self._wanted),
             "lines": len(self._lines),
             # Bounded by twice the waiters parked plus a little: see withdraw().
@@ -312,7 +327,3 @@ class _Line:
 
 
 _NOWHERE = object()  # the parked requirement of a run that is not in the line
-
-
-def _line_order(run: Run) -> tuple[int, int]:
-    return (-run._priority, run._rec.seq)

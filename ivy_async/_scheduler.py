@@ -337,9 +337,10 @@ class Scheduler:
 
     def snapshot(self) -> Snapshot:
         """A frozen picture of now: who runs, waits and holds what, and the tick statistics."""
-        ticks = self._kernel.ticker.statistics()
+        kernel = self._kernel
+        ticks = kernel.ticker.statistics()
         return take_snapshot(
-            self.time, list(self._kernel.live.values()), self._kernel.arbiter, ticks
+            self.time, list(kernel.live.values()), kernel.arbiter, ticks, facts=kernel
         )
 
     def statistics(self) -> SchedulerStatistics:

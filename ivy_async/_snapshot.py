@@ -15,9 +15,9 @@ shows them nested under that frame. Nothing else about compositions is assumed.
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Iterable
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from ._enums import RunState
 from ._events import requirement_label
@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 __all__ = [
     "FrameSnapshot",
     "RequirementSnapshot",
+    "RunFacts",
     "RunSnapshot",
     "Snapshot",
     "TickStatistics",
@@ -254,14 +255,27 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     )
 
 
+class RunFacts(Protocol):
+    """What a snapshot asks the kernel of each run (the kernel's door: `ivy_async._kernel`)."""
+
+    def since(self, run: Run) -> float: ...
+
+    def frames(self, run: Run) -> Sequence[Activation]: ...
+
+    def activation(self, run: Run) -> Activation | None: ...
+
+
 def take_snapshot(
-    now: float, live: Iterable[Run], arbiter: Arbiter, ticks: TickStatistics
+    now: float, live: Iterable[Run], arbiter: Arbiter, ticks: TickStatistics, facts: RunFacts
 ) -> Snapshot:
-    """A snapshot of ``live`` runs and ``arbiter``'s tables at ``now`` (fed by the scheduler)."""
-    running = tuple(_run_snapshot(run, now) for run in live if run.state is RunState.RUNNING)
+    """A snapshot of ``live`` runs and ``arbiter``'s tables at ``now`` (fed by the scheduler,
+    which gives its kernel as the ``facts`` of each run)."""
+    running = tuple(_run_snapshot(run, now, facts) for run in live if run.state is RunState.RUNNING)
     waiting = arbiter.waiting()
-    suspended = tuple(_run_snapshot(r, now) for r in waiting if r.state is RunState.SUSPENDED)
-    queued = tuple(_run_snapshot(r, now) for r in waiting if r.state is RunState.QUEUED)
+    suspended = tuple(
+        _run_snapshot(r, now, facts) for r in waiting if r.state is RunState.SUSPENDED
+    )
+    queued = tuple(_run_snapshot(r, now, facts) for r in waiting if r.state is RunState.QUEUED)
 
     wanted: dict[Hashable, list[str]] = {}
     for run in waiting:
@@ -290,26 +304,27 @@ def _command_name(run: Run | None) -> str | None:
     return None if run is None else run.command.name
 
 
-def _run_snapshot(run: Run, now: float) -> RunSnapshot:
+def _run_snapshot(run: Run, now: float, facts: RunFacts) -> RunSnapshot:
     blocked_by = run.blocked_by
+    since = facts.since(run)
     return RunSnapshot(
         name=run.command.name,
         state=run.state,
         priority=run._priority,
         requires=tuple(sorted(requirement_label(r) for r in run._requires)),
-        since=run._rec.since,
-        time_in_state=max(0.0, now - run._rec.since),
+        since=since,
+        time_in_state=max(0.0, now - since),
         blocked_by=None if blocked_by is None else blocked_by.command.name,
         scheduled_at=run._scheduled_at,
-        children=_children_of(run),
+        children=_children_of(run, facts),
         run=run,
     )
 
 
-def _children_of(run: Run) -> tuple[FrameSnapshot, ...]:
-    frames = list(run._rec.frames)
+def _children_of(run: Run, facts: RunFacts) -> tuple[FrameSnapshot, ...]:
+    frames = list(facts.frames(run))
     if not frames:
-        root = run._rec.activation
+        root = facts.activation(run)
         nested = None if root is None else _program_children(root, 0)
         return nested or ()
     # Each frame knows the frame it runs inside: nest by that, so a deadline's children appear

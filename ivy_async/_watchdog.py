@@ -353,7 +353,6 @@ class Watchdog:
         "_loop_is_main",
         "_loop_native",
         "_loop_thread",
-        "_pending",
         "_sched",
         "_started_at",
         "_stopped",
@@ -361,6 +360,7 @@ class Watchdog:
         "_unwatch_interrupts",
         "_wake",
         "fail",
+        "reported",
         "since",
         "threshold",
         "what",
@@ -375,7 +375,10 @@ class Watchdog:
         self.threshold = threshold
         self.fail = fail
         self._sched = sched
-        self._pending: deque[_Report] = deque()
+        self.reported: deque[_Report] = deque()
+        """Stalls the watchdog's thread reported and `flush` has not emitted yet: the loop
+        thread reads it (a read, not a call, after every slice and step), only `flush` and the
+        watchdog's thread change it."""
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stopped = False
@@ -427,7 +430,7 @@ class Watchdog:
         """The code entered last is done; ``prev`` (from `enter`) is executing again."""
         self.what = prev[1]
         self.who = prev[0]
-        if prev[0] is None and self._pending:
+        if prev[0] is None and self.reported:
             self.flush()
 
     @types.coroutine
@@ -457,8 +460,8 @@ class Watchdog:
     def flush(self) -> None:
         """Emit a Stalled event for every stall reported so far (loop thread, between slices)."""
         sched = self._sched
-        while self._pending:
-            report = self._pending.popleft()
+        while self.reported:
+            report = self.reported.popleft()
             if sched.events:
                 sched.events.emit(
                     Stalled(
@@ -517,7 +520,7 @@ class Watchdog:
                     report = _Report(who, what, since, site, now - since)
                     # Pending first, then logged: code that waits for the log line and then
                     # ends its slice must find the report there for the Stalled event.
-                    self._pending.append(report)
+                    self.reported.append(report)
                     self._log(report)
                 if self.fail and site.raisable and self._raise(report, now - since):
                     report.failed = True

@@ -62,6 +62,7 @@ from ._events import (
     TickOverrun,
     requirement_label,
 )
+from ._kernel import kernel_of_run
 from ._protocols import ClosedOnExit
 from ._scheduler import Scheduler
 
@@ -244,15 +245,16 @@ class TraceRecorder(ClosedOnExit):
             self._on_frame(run, activation, started)
 
         track.watcher = watcher
-        run._rec.frames.watch(watcher)
-        for frame in run._rec.frames:  # already running when the recording began
+        frames = kernel_of_run(run).frames(run)
+        frames.watch(watcher)
+        for frame in frames:  # already running when the recording began
             track.children[frame] = time
 
     def _unwatch_children(self, run: Run, track: _RunTrack, time: float, **end: Any) -> None:
         self._close_children(run, track, time, **end)
         track.children.clear()
         if track.watcher is not None:
-            run._rec.frames.unwatch(track.watcher)
+            kernel_of_run(run).frames(run).unwatch(track.watcher)
         track.watcher = None
 
     def _on_frame(self, run: Run, activation: Activation, started: bool) -> None:

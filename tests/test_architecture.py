@@ -60,19 +60,15 @@ LONG_DEFINITIONS: frozenset[Key] = frozenset()  # every function is within bound
 BACKEND_COMPARISONS: frozenset[Key] = frozenset()  # every backend test is in _backends/
 
 # (file, private attribute reached from outside its owner). Each is a private hop that remains,
-# named in docs/design.md; the run record's (_rec) are the arbiter's waiting-line order, the
-# snapshot's and the trace recorder's reads, which sit on floors below the kernel's door.
+# named in docs/design.md (none is a run record's, ``_rec``: those go through the kernel's door).
 PRIVATE_HOPS: frozenset[Key] = frozenset(
     {
         # the run handle's fields, read by the arbiter (its decision table) and the snapshot
         ("_arbiter.py", "_priority"),
-        ("_arbiter.py", "_rec"),  # the waiting line's arrival order, and "is it draining?"
         ("_arbiter.py", "_requires"),
         ("_snapshot.py", "_priority"),
-        ("_snapshot.py", "_rec"),  # since, frames, the root activation
         ("_snapshot.py", "_requires"),
         ("_snapshot.py", "_scheduled_at"),
-        ("trace.py", "_rec"),  # watches the frames of a run
         # the facade's own state, read by what plugs into it
         ("_bindings.py", "_open"),
         ("_bindings.py", "_used"),
@@ -81,9 +77,6 @@ PRIVATE_HOPS: frozenset[Key] = frozenset(
         ("_mirror.py", "_used"),
         ("_subsystem.py", "_check_usable"),
         ("sync.py", "_abort"),
-        # the stall watchdog's queue of reports, read (not a call) after every slice and step
-        ("_kernel/_driver.py", "_pending"),
-        ("_kernel/_ticking.py", "_pending"),
         # the command's protocol with what runs and composes it
         ("_compose.py", "_from_body"),
         ("_compose.py", "_from_program"),
@@ -124,15 +117,11 @@ FOREIGN_PRIVATES: frozenset[Key] = frozenset(
 )
 
 # (file, kernel field changed from outside the kernel).
-FOREIGN_WRITES: frozenset[Key] = frozenset(
-    {
-        ("_arbiter.py", "seq"),  # the arbiter numbers arrivals in its own waiting line
-    }
-)
+FOREIGN_WRITES: frozenset[Key] = frozenset()  # none: the kernel's fields are the kernel's
 
 # The allow-lists only shrink: an entry that no longer offends fails its check, and these are
 # the most each may hold (lower them as entries go; never raise them).
-AT_MOST = {"PRIVATE_HOPS": 30, "FOREIGN_PRIVATES": 9, "FOREIGN_WRITES": 1}
+AT_MOST = {"PRIVATE_HOPS": 23, "FOREIGN_PRIVATES": 9, "FOREIGN_WRITES": 0}
 
 
 # -- the checks ------------------------------------------------------------------------------------

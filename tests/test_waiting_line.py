@@ -50,6 +50,9 @@ class Line:
     waiting: dict[Run, None] = field(default_factory=dict)
     freed: list[Hashable] = field(default_factory=list)
     made: int = 0
+    # The definition's own count of arrivals in the line (the order among equal priorities).
+    arrival: dict[Run, int] = field(default_factory=dict)
+    arrivals: int = 0
 
     def run(self, requires: frozenset[str], priority: int) -> Run:
         self.made += 1
@@ -67,6 +70,8 @@ class Line:
     def enqueue(self, run: Run) -> None:
         self.arbiter.enqueue(run)
         self.waiting[run] = None
+        self.arrivals += 1
+        self.arrival[run] = self.arrivals
 
     def serve(self) -> None:
         freed, self.freed = self.freed, []
@@ -81,7 +86,7 @@ class Line:
         owner = dict(self.arbiter.owner)
         candidates = [w for w in self.waiting if w._requires & set(freed)]
         granted = []
-        for run in sorted(candidates, key=lambda w: (-w._priority, w._rec.seq)):
+        for run in sorted(candidates, key=lambda w: (-w._priority, self.arrival[w])):
             if not any(req in owner for req in run._requires):
                 granted.append(run)
                 owner.update(dict.fromkeys(run._requires, run))
@@ -90,7 +95,9 @@ class Line:
     def check_at_rest(self) -> None:
         """After serving everything freed: nobody waits who could go, and the tables agree."""
         arbiter = self.arbiter
-        assert arbiter.waiting() == sorted(self.waiting, key=lambda w: (-w._priority, w._rec.seq))
+        assert arbiter.waiting() == sorted(
+            self.waiting, key=lambda w: (-w._priority, self.arrival[w])
+        )
         for run in self.waiting:
             assert any(req in arbiter.owner for req in run._requires) or not run._requires
         for req in REQS:

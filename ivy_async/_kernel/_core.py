@@ -481,6 +481,10 @@ class Kernel:
         """Scheduler time of ``run``'s last state change."""
         return run._rec.since
 
+    def activation(self, run: Run) -> Activation | None:
+        """``run``'s own activation (its command's per-run state) from its start on, else None."""
+        return run._rec.activation
+
 
 def _cancel_now(scope: anyio.CancelScope) -> None:
     scope.cancel()  # pragma: no cover - no body runs before the entry

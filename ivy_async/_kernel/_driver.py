@@ -127,7 +127,7 @@ def drive(strand: Strand, coro: Coroutine[Any, Any, Any]) -> Generator[Any, Any,
             # The slice is over however it ended.
             if watch is not None:
                 watch.who = None
-                if not timed and watch._pending:  # (a read, not a call per slice)
+                if not timed and watch.reported:  # (a read, not a call per slice)
                     watch.flush()  # the stall watchdog reported this slice while it ran
             strand.executing = False
             rec.executing -= 1

@@ -203,7 +203,7 @@ class Lifecycle:
         run._rec.epoch += 1
         run.blocked_by = None
         epoch = run._rec.epoch
-        preds = kernel.arbiter.claim(run)
+        preds = kernel.arbiter.claim(run, run._rec.draining)
         run._rec.pending_preds = len(preds)
         for pred in preds:
             if pred._rec.drain_waiters is None:

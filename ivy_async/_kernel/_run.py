@@ -91,13 +91,10 @@ class DoneSignal:
 @dataclass(slots=True, eq=False)
 class RunRecord:
     """The kernel's own record of one run: what it keeps about the run, apart from the handle
-    users hold. `Run` carries it as ``_rec``; only the kernel reads or writes it (the arbiter
-    keeps the run's place in the waiting line in ``seq``, and reads ``draining``)."""
+    users hold. `Run` carries it as ``_rec``; only the kernel reads or writes it."""
 
     since: float
     """Scheduler time of the last state change (snapshots)."""
-    seq: int = 0
-    """Arrival order in the waiting line (set by the arbiter when the run queues)."""
     epoch: int = 0
     """Counts suspensions and resumptions, so a stale drain or wake-up can tell it is stale."""
     activation: Activation | None = None

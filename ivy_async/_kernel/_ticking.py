@@ -280,7 +280,7 @@ class Ticker:
             finally:
                 if watch is not None:
                     watch.who = watch.what = None
-                    if not timed and watch._pending:
+                    if not timed and watch.reported:
                         watch.flush()  # the stall watchdog reported this step while it ran
                 if timed:
                     elapsed = perf_counter() - started

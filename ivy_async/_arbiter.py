@@ -101,11 +101,11 @@ class Arbiter:
 
     def decide(self, run: Run) -> tuple[Verdict, list[Run]]:
         """What ``schedule`` does with ``run``: the verdict, and the holders involved."""
-        holders = self.holders(run._requires)
+        holders = self.holders(run._requires.declared)
         if not holders:
             return Verdict.START, holders
         command = run.command
-        top = max(h._priority for h in holders)
+        top = holders[0]._priority if len(holders) == 1 else max(h._priority for h in holders)
         if top > run._priority:
             blocked = command.blocked
             return (Verdict.QUEUE if blocked is BlockedBehavior.QUEUE else Verdict.REJECT), holders
@@ -124,7 +124,7 @@ class Arbiter:
         (itself too if it is ``still_draining``: its own suspension hook has not run yet)."""
         preds: dict[Run, None] = {}
         draining = self.draining
-        for req in run._requires:
+        for req in run._requires.declared:
             self.owner[req] = run
             prev = draining.get(req)
             if prev is not None:
@@ -140,7 +140,7 @@ class Arbiter:
         """Take back what ``run`` holds (only what it holds); return the requirements freed."""
         freed: list[Hashable] = []
         owner = self.owner
-        for req in run._requires:
+        for req in run._requires.declared:
             if owner.get(req) is run:
                 del owner[req]
                 freed.append(req)
@@ -157,7 +157,7 @@ class Arbiter:
         """``run`` has stopped executing: nobody needs to wait for it any more."""
         draining = self.draining
         older = self._older
-        for req in run._requires:
+        for req in run._requires.declared:
             behind = older.get(req)
             if behind is not None:
                 behind.pop(run, None)
@@ -176,13 +176,13 @@ class Arbiter:
         self._arrivals += 1
         self._arrival[run] = self._arrivals
         wanted = self._wanted
-        for req in run._requires:
+        for req in run._requires.declared:
             wanted[req] = wanted.get(req, 0) + 1
         # Parked on a requirement someone holds; a suspended run holds none of its own now, but
         # all of them were freed just now and are served next, so its first one will do.
         blocker = self._blocker(run)
         if blocker is None:
-            blocker = next(iter(run._requires), None)
+            blocker = next(iter(run._requires.declared), None)
         self._waiting[run] = blocker
         if blocker is not None:
             self._park(run, blocker)
@@ -195,7 +195,7 @@ class Arbiter:
         parked = waiting.pop(run)
         del self._arrival[run]
         wanted = self._wanted
-        for req in run._requires:
+        for req in run._requires.declared:
             left = wanted[req] - 1
             if left:
                 wanted[req] = left
@@ -251,7 +251,7 @@ class Arbiter:
             if blocker is None:
                 self.withdraw(run)
                 granted.append(run)
-                for r in run._requires:
+                for r in run._requires.declared:
                     owner[r] = run  # provisional; the scheduler calls claim() for preds
             else:
                 waiting[run] = blocker
@@ -263,14 +263,14 @@ class Arbiter:
             if line is not None and req not in owner:
                 self._push_front(fronts, req, line)
         for run in granted:
-            for r in run._requires:
+            for r in run._requires.declared:
                 del owner[r]
         return granted
 
     def _blocker(self, run: Run) -> Hashable | None:
         """The first of ``run``'s requirements that someone holds, if any."""
         owner = self.owner
-        for req in run._requires:
+        for req in run._requires.declared:
             if req in owner:
                 return req
         return None

@@ -572,7 +572,10 @@ async def _await_in_turn(
 def _make_activation(cmd: Command, run: Run) -> Activation:
     """The activation of a run: of its body or program, or of a fresh copy of a class-API
     command (each run gets its own instance)."""
-    kind = _class_api_kind(type(cmd))
+    cls = type(cmd)
+    kind = _CLASS_API_CACHE.get(cls, _UNKNOWN)  # (no call per run once the class is known)
+    if kind is _UNKNOWN:
+        kind = _class_api_kind(cls)
     if kind is None:
         return Activation(
             body=cmd._body,
@@ -581,7 +584,6 @@ def _make_activation(cmd: Command, run: Run) -> Activation:
             on_resume=cmd._on_resume,
         )
     instance = copy.copy(cmd)
-    cls = type(cmd)
     on_end = cmd._on_end if cmd._on_end is not None else _method(instance, cls, "end")
     on_resume = cmd._on_resume if cmd._on_resume is not None else _method(instance, cls, "resume")
     if kind == "run":
@@ -635,6 +637,7 @@ def _built_factory(start: Any, execute: Any, done: Any) -> Callable[[Run], StepP
 
 
 _CLASS_API_CACHE: dict[type, str | None] = {}
+_UNKNOWN: Any = object()  # (a class not looked at yet)
 
 
 def _class_api_kind(cls: type) -> str | None:

@@ -77,10 +77,10 @@ class RunState(enum.Enum):
     @property
     def live(self) -> bool:
         """True for the states in which the run still waits or works."""
-        return self in _LIVE
+        return self._value_ in _LIVE  # (by value: hashing a member runs Enum's Python __hash__)
 
 
-_LIVE = frozenset({RunState.QUEUED, RunState.RUNNING, RunState.SUSPENDED})
+_LIVE = frozenset({RunState.QUEUED.value, RunState.RUNNING.value, RunState.SUSPENDED.value})
 
 
 # -- internal kinds (not exported) ----------------------------------------------------------------

@@ -267,17 +267,20 @@ class Scheduler:
         """
         if not self._open or self._thread != threading.get_ident() or self.events.delivering:
             self._check_open("schedule")  # raises (one test on the hot path)
-        check_command(cmd, "Scheduler.schedule")
+        if not isinstance(cmd, Command):
+            check_command(cmd, "Scheduler.schedule")  # raises
         kernel = self._kernel
         existing = kernel.live.get(cmd)
         if existing is not None:
             return existing
-        now = self.time
+        now = kernel.now()
         run = Run(cmd, kernel, user_location(), now)
-        events = self.events
-        if events:
-            events.emit(Scheduled(now, run))
-        kernel.lifecycle.admit(run, now)
+        # Is anyone listening? Asked once for the whole decision: it runs no user code, so the
+        # answer cannot change before it is made.
+        observed = bool(self.events)
+        if observed:
+            self.events.emit(Scheduled(now, run))
+        kernel.lifecycle.admit(run, now, observed)
         return run
 
     def cancel(self, target: Command | Run) -> None:

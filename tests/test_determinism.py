@@ -27,7 +27,7 @@ import os
 import random
 import subprocess
 import sys
-from collections.abc import Hashable, Iterator
+from collections.abc import Hashable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -148,13 +148,23 @@ def objects() -> list[Hashable]:
 
 @contextmanager
 def walked_in_hash_order() -> Iterator[None]:
-    """Walk requirements as a plain frozenset does (the behaviour this module guards against)."""
-    own = Requirements.__iter__
+    """Walk requirements as a plain frozenset does (the behaviour this module guards against):
+    requirements made meanwhile keep their members in hash order, both when iterated and in the
+    ``declared`` tuple the arbiter walks."""
+    own_iter, own_new = Requirements.__iter__, Requirements.__new__
+
+    def hash_ordered(cls: type[Requirements], members: Iterable[Hashable] = ()) -> Requirements:
+        self = frozenset.__new__(cls, members)
+        self.declared = tuple(frozenset.__iter__(self))
+        return self
+
     Requirements.__iter__ = frozenset.__iter__  # type: ignore[method-assign]
+    Requirements.__new__ = hash_ordered  # type: ignore[method-assign]
     try:
         yield
     finally:
-        Requirements.__iter__ = own  # type: ignore[method-assign]
+        Requirements.__iter__ = own_iter  # type: ignore[method-assign]
+        Requirements.__new__ = own_new  # type: ignore[method-assign]
 
 
 def child_main() -> None:

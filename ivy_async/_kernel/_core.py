@@ -32,6 +32,7 @@ from ivy_async._snapshot import SchedulerStatistics
 from ._backends import current_backend
 from ._ledger import Ledger
 from ._park import TickGate, Timers
+from ._run import Frames
 
 if TYPE_CHECKING:
     import anyio.abc
@@ -47,7 +48,7 @@ if TYPE_CHECKING:
     from ._fatal import Fatal
     from ._hooks import Hooks
     from ._lifecycle import Lifecycle
-    from ._run import Frames, Run
+    from ._run import Run
     from ._ticking import Ticker
 
 __all__ = ["ContextFactory", "Kernel"]
@@ -295,9 +296,10 @@ class Kernel:
                 lifecycle.raise_failure()
             return
         fatal.host_calls += 1
-        token = self._be_current()
+        token = None if scheduler_var.get() is self.sched else self._be_current()
         try:
-            lifecycle.serve_freed()
+            if self.freed:
+                lifecycle.serve_freed()
             # The host runs queued jobs itself (Ledger.quiet); a hook's task (no strand) may not.
             if not await self.ledger.quiet(None if caller else lifecycle.drain_jobs):
                 await anyio.lowlevel.checkpoint()
@@ -315,7 +317,7 @@ class Kernel:
         if fatal.exc is not None:  # (no coroutine per call on the hot path)
             await fatal.raise_fatal()
         fatal.host_calls += 1
-        token = self._be_current()
+        token = None if scheduler_var.get() is self.sched else self._be_current()
         try:
             await self.ticker.tick()
         finally:
@@ -438,18 +440,21 @@ class Kernel:
         return run._rec.finalized
 
     def frames(self, run: Run) -> Frames:
-        """``run``'s frames (its children running inline), outermost first: read them, or
-        `push_frame` and `pop_frame`."""
-        return run._rec.frames
+        """``run``'s frames (its children running inline), outermost first: read them (or
+        watch them), or `push_frame` and `pop_frame`."""
+        frames = run._rec.frames
+        if frames is None:
+            frames = run._rec.frames = Frames()
+        return frames
 
     def push_frame(self, run: Run, activation: Activation) -> None:
         """A child starts running inline in ``run``."""
-        run._rec.frames.append(activation)
+        self.frames(run).append(activation)
 
     def pop_frame(self, run: Run, activation: Activation) -> None:
         """That child has ended (nothing if it is no longer a frame of ``run``)."""
         frames = run._rec.frames
-        if activation in frames:
+        if frames is not None and activation in frames:
             frames.remove(activation)
 
     def strands(self, run: Run) -> list[Strand]:

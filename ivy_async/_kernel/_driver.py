@@ -182,7 +182,8 @@ def _enter(run: Run, strand: Strand) -> Kernel:
     run's kernel."""
     inside.set(Inside(run, strand))
     kernel = run._kernel
-    scheduler_var.set(kernel.sched)
+    if scheduler_var.get() is not kernel.sched:  # (most often it is: no context entry per run)
+        scheduler_var.set(kernel.sched)
     return kernel
 
 

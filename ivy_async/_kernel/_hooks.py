@@ -13,7 +13,7 @@ run has ended, the passing calls not yet begun are skipped: only its terminal en
 from __future__ import annotations
 
 import inspect
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import anyio
@@ -85,7 +85,7 @@ def end_calls(activation: Activation, condition: EndCondition, frame: bool) -> l
 _END_LABELS = {condition: f"end({condition.name})" for condition in EndCondition}
 
 
-def suspension_calls(activation: Activation, frames: list[Activation]) -> list[HookCall]:
+def suspension_calls(activation: Activation, frames: Sequence[Activation]) -> list[HookCall]:
     """A suspension's calls: the program's ``suspend``, then the frames' innermost first."""
     calls: list[HookCall] = []
     suspended = (EndCondition.SUSPENDED,)
@@ -101,7 +101,7 @@ def suspension_calls(activation: Activation, frames: list[Activation]) -> list[H
     return calls
 
 
-def resume_calls(activation: Activation, frames: list[Activation]) -> list[HookCall]:
+def resume_calls(activation: Activation, frames: Sequence[Activation]) -> list[HookCall]:
     """A resumption's calls: the run's ``on_resume``, then the frames' outermost first."""
     calls: list[HookCall] = []
     if activation.on_resume is not None:

@@ -149,14 +149,15 @@ class Lifecycle:
 
     # -- decisions -------------------------------------------------------------------------------
 
-    def admit(self, run: Run, now: float) -> None:
+    def admit(self, run: Run, now: float, observed: bool) -> None:
         """Decide a newly scheduled ``run`` (at ``now``): rejected, queued, or granted
-        (displacing holders)."""
+        (displacing holders). ``observed``: the events reach someone (asked once by the
+        caller, for the whole decision)."""
         kernel = self._kernel
         events = kernel.events
         if kernel.closing:
             run.state = RunState.REJECTED
-            if events:
+            if observed:
                 events.emit(Rejected(now, run, by=None))
             self.finalize(run)
             return
@@ -164,7 +165,7 @@ class Lifecycle:
         if verdict is Verdict.REJECT:
             run.state = RunState.REJECTED
             run.blocked_by = max(holders, key=lambda h: h._priority)
-            if events:
+            if observed:
                 events.emit(Rejected(now, run, by=run.blocked_by))
             self.finalize(run)
             return
@@ -172,16 +173,24 @@ class Lifecycle:
         if verdict is Verdict.QUEUE:
             run.blocked_by = max(holders, key=lambda h: h._priority)
             kernel.arbiter.enqueue(run)
-            if events:
+            if observed:
                 events.emit(Queued(now, run, behind=run.blocked_by))
             return
         for holder in holders:
             if holder.command.interrupted is InterruptedBehavior.SUSPEND:
-                self.suspend(holder, by=run, now=now)
+                self.suspend(holder, by=run, now=now, observed=observed)
             else:
-                self.end(holder, RunState.INTERRUPTED, EndCondition.INTERRUPTED, by=run, now=now)
-        self.grant(run, now)
-        self.serve_freed()
+                self.end(
+                    holder,
+                    RunState.INTERRUPTED,
+                    EndCondition.INTERRUPTED,
+                    by=run,
+                    now=now,
+                    observed=observed,
+                )
+        self.grant(run, now, observed)
+        if kernel.freed:
+            self.serve_freed()
 
     def serve_freed(self) -> None:
         """Serve the waiting line for the requirements freed so far (not during a tick's slices)."""
@@ -194,8 +203,9 @@ class Lifecycle:
         for run in kernel.arbiter.serve(freed):
             self.grant(run)
 
-    def grant(self, run: Run, now: float | None = None) -> None:
-        """``run`` gets its requirements: it begins or resumes once its predecessors stopped."""
+    def grant(self, run: Run, now: float | None = None, observed: bool | None = None) -> None:
+        """``run`` gets its requirements: it begins or resumes once its predecessors stopped
+        (``observed``: whether the events reach anyone, if the caller asked already)."""
         kernel = self._kernel
         resuming = run.state is RunState.SUSPENDED
         run.state = RunState.RUNNING
@@ -209,7 +219,7 @@ class Lifecycle:
             if pred._rec.drain_waiters is None:
                 pred._rec.drain_waiters = []
             pred._rec.drain_waiters.append((run, epoch))
-        if resuming and run._rec.begun and kernel.events:
+        if resuming and run._rec.begun and (kernel.events if observed is None else observed):
             kernel.events.emit(Resumed(now, run))
         if not preds:
             self.enqueue(self.go, run, epoch)
@@ -228,8 +238,11 @@ class Lifecycle:
             kernel.timers.cancel(run._rec.timer)
             run._rec.timer = None
 
-    def suspend(self, run: Run, by: Run | None, now: float | None = None) -> None:
-        """Decide that ``run`` is suspended; its suspension hooks follow as a job."""
+    def suspend(
+        self, run: Run, by: Run | None, now: float | None = None, observed: bool | None = None
+    ) -> None:
+        """Decide that ``run`` is suspended; its suspension hooks follow as a job
+        (``observed``: whether the events reach anyone, if the caller asked already)."""
         kernel = self._kernel
         run.state = RunState.SUSPENDED
         run._rec.since = now = kernel.now() if now is None else now
@@ -237,7 +250,7 @@ class Lifecycle:
         run._rec.paused = True
         kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
         kernel.arbiter.enqueue(run)
-        if kernel.events:
+        if kernel.events if observed is None else observed:
             kernel.events.emit(Suspended(now, run, by=by))
         if not run._rec.begun:
             return
@@ -281,9 +294,11 @@ class Lifecycle:
         by: Run | None = None,
         from_task: bool = False,
         now: float | None = None,
+        observed: bool | None = None,
     ) -> None:
         """Decide that ``run`` ends (at ``now``, the scheduler's time if not given); its hooks
-        follow (in its task, or as a job)."""
+        follow (in its task, or as a job). ``observed``: whether the events reach anyone, if
+        the caller asked already."""
         kernel = self._kernel
         prev = run.state
         if prev is not _RUNNING and prev is not _SUSPENDED and prev is not _QUEUED:
@@ -299,7 +314,7 @@ class Lifecycle:
         else:
             kernel.freed.extend(kernel.arbiter.release(run, keep_draining=run._rec.begun))
         run._rec.paused = False
-        if kernel.events:
+        if kernel.events if observed is None else observed:
             event = Ended(now, run, state=state, condition=condition, by=by)
             kernel.events.emit(event)
         if not run._rec.begun:
@@ -381,7 +396,7 @@ class Lifecycle:
             run._rec.hooks_suspended = True
             activation = run._rec.activation
             assert activation is not None
-            calls = suspension_calls(activation, run._rec.frames)
+            calls = suspension_calls(activation, run._rec.frames or ())
         self._kernel.hooks.then(run, calls, self._suspension_done)
 
     def _suspension_done(self, run: Run) -> None:
@@ -427,7 +442,8 @@ class Lifecycle:
         """``run`` is over for good: drop its frames and strands, wake its waiters."""
         run._rec.finalized = True
         run._rec.strands.clear()
-        run._rec.frames.clear()
+        if run._rec.frames is not None:
+            run._rec.frames.clear()
         if run._rec.done_event is not None:
             run._rec.done_event.set()
 
@@ -562,7 +578,7 @@ class Lifecycle:
             run._rec.hooks_suspended = False
             activation = run._rec.activation
             assert activation is not None
-            calls = resume_calls(activation, run._rec.frames)
+            calls = resume_calls(activation, run._rec.frames or ())
 
         def unpause(run: Run) -> None:
             if run._rec.epoch != epoch or run.state is not RunState.RUNNING:

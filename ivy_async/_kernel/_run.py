@@ -16,6 +16,7 @@ import anyio
 
 from ivy_async._enums import EndCondition, RunState
 from ivy_async._protocols import listen
+from ivy_async._requirements import Requirements
 
 if TYPE_CHECKING:
     from ivy_async._command import Activation, Command
@@ -124,8 +125,9 @@ class RunRecord:
     """How many of the run's strands execute body code now."""
     paused: bool = False
     """Suspended: nothing is sent or thrown into its body until it resumes."""
-    frames: Frames = field(default_factory=Frames)
-    """The children running inline in it (``ctx.run``)."""
+    frames: Frames | None = None
+    """The children running inline in it (``ctx.run``): made for the first, or the first to
+    ask (`Kernel.frames`); most runs have none."""
     hook_tail: anyio.Event | None = None
     """Set when the run's last async hook returns."""
     scope: Any = None
@@ -173,7 +175,9 @@ class Run:
         self.blocked_by: Run | None = None
         """For a REJECTED or QUEUED run: a run that held a requirement it wanted."""
         self._kernel = kernel
-        self._requires: frozenset[Hashable] = command.requires
+        # Always `Requirements` (the command's property promises only a frozenset): the arbiter
+        # walks its ``declared`` tuple.
+        self._requires: Requirements = command.requires  # type: ignore[assignment]
         self._priority = command.priority
         self._scheduled_at = scheduled_at
         self._rec = RunRecord(since=kernel.now() if since is None else since)

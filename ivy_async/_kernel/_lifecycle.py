@@ -123,7 +123,8 @@ class Lifecycle:
             job, args = jobs.popleft()
             try:
                 job(*args)
-                self.serve_freed()
+                if kernel.freed:  # (no call after the many jobs that free nothing)
+                    self.serve_freed()
             except Exception:  # pragma: no cover - a bug in ivy_async itself
                 logger.exception("ivy_async internal error in %s", job)
             except BaseException as exc:
@@ -418,7 +419,8 @@ class Lifecycle:
 
     def _stopped_terminal(self, run: Run) -> None:
         self.stopped(run, terminal=True)
-        self.serve_freed()
+        if self._kernel.freed:
+            self.serve_freed()
 
     # -- stopping --------------------------------------------------------------------------------
 
@@ -552,7 +554,8 @@ class Lifecycle:
         self._here = True
         try:
             self.stopped(run, terminal=True)
-            self.serve_freed()
+            if kernel.freed:
+                self.serve_freed()
             self.drain_jobs()
         finally:
             self._here = False

@@ -14,7 +14,7 @@ import os
 import statistics
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from typing import Any
@@ -22,7 +22,7 @@ from typing import Any
 import ivy_async
 
 from . import _ivy
-from .peers import commands2_peer
+from .peers import commands2_peer, ladder
 from .peers.floor import asyncio_handover_floor_us, floor_tick_us, trio_floor_tick_us
 
 __all__ = ["GROUPS", "Config", "Row", "run_suite", "select_groups"]
@@ -516,6 +516,152 @@ def _memory(s: _Setup) -> Iterator[Row]:
             limit=limit,
             limit_of="value",
         )
+
+
+# -- the floor ladders: what each guarantee costs on the bare event loop (peers/ladder.py) --------
+
+
+def _rung_note(rungs: Sequence[ladder.Rung], values: dict[str, float], i: int) -> str:
+    """How far rung ``i`` is from the step below it: the rung before it on the ladder, or for a
+    side rung the rung it is an alternative to (the last one climbed before it)."""
+    rung = rungs[i]
+    below = [r for r in rungs[:i] if not r.side]
+    if not below:
+        return "the floor"
+    base = below[-1]
+    delta = values[rung.key] - values[base.key]
+    if rung.side:
+        return f"{delta:+.2f} against rung {base.key} (a side rung: not climbed on)"
+    return f"{delta:+.2f} over rung {base.key}"
+
+
+def _ladder_rows(
+    what: str,
+    backend: str,
+    rungs: Sequence[ladder.Rung],
+    samples: dict[str, list[float]],
+    unit: str,
+    top: tuple[str, list[float]] | None = None,
+) -> Iterator[Row]:
+    """One row per rung (its median, × the bottom rung), then ivy_async's own figure (``top``:
+    its name and samples), if any, beside the same floor, all from the same interleaved
+    rounds."""
+    values = {key: _median(got) for key, got in samples.items()}
+    floor_key = rungs[0].key
+    for i, rung in enumerate(rungs):
+        yield Row(
+            group="floors",
+            name=f"{what} {rung.key}: {rung.name}",
+            backend=backend,
+            value=values[rung.key],
+            unit=unit,
+            peer=f"rung {floor_key} (bare floor)",
+            peer_value=values[floor_key],
+            note=_rung_note(rungs, values, i),
+            samples={"rung": samples[rung.key], "floor": samples[floor_key]},
+        )
+    if top is not None:
+        name, got = top
+        value = _median(got)
+        last = [r for r in rungs if not r.side][-1]
+        yield Row(
+            group="floors",
+            name=f"{what}: {name}",
+            backend=backend,
+            value=value,
+            unit=unit,
+            peer=f"rung {floor_key} (bare floor)",
+            peer_value=values[floor_key],
+            note=f"{value - values[last.key]:+.2f} over rung {last.key}: the guarantees not "
+            "on the ladder",
+            samples={"ivy_async": got, "floor": samples[floor_key]},
+        )
+
+
+def _handover_ladder(s: _Setup) -> Iterator[Row]:
+    cfg = s.cfg
+    n = cfg.handover_samples
+    rungs = ladder.HANDOVER_RUNGS
+    sides: dict[str, Sample] = {
+        rung.key: partial(lambda r: asyncio.run(ladder.handover_rung_us(r, n)), rung)
+        for rung in rungs
+    }
+    sides["floor row"] = lambda: asyncio.run(asyncio_handover_floor_us(n))
+    sides["ivy_async"] = lambda: _ivy.run_on("asyncio", _ivy.handover, n).to_first_line_us
+    samples = _interleaved(cfg.rounds, sides)
+    yield from _ladder_rows(
+        "handover", "asyncio", rungs, samples, "µs",
+        ("ivy_async's coroutine → coroutine handover", samples["ivy_async"]),
+    )  # fmt: skip
+    floor = _median(samples["floor row"])
+    yield Row(
+        group="floors",
+        name="handover a, as the handover group measures it (asyncio_handover_floor_us)",
+        backend="asyncio",
+        value=floor,
+        unit="µs",
+        peer="rung a (bare floor)",
+        peer_value=_median(samples["a"]),
+        note="the same work as rung a: the ratio says what the ladder's harness adds",
+        samples={"floor row": samples["floor row"], "floor": samples["a"]},
+    )
+    if "trio" not in s.backends:
+        return
+    import trio
+
+    trio_rungs = ladder.TRIO_HANDOVER_RUNGS
+    trio_sides: dict[str, Sample] = {
+        rung.key: partial(lambda r: float(trio.run(ladder.trio_handover_rung_us, r, n)), rung)
+        for rung in trio_rungs
+    }
+    trio_sides["ivy_async"] = lambda: _ivy.run_on("trio", _ivy.handover, n).to_first_line_us
+    trio_samples = _interleaved(cfg.rounds, trio_sides)
+    yield from _ladder_rows(
+        "handover", "trio", trio_rungs, trio_samples, "µs",
+        ("ivy_async's coroutine → coroutine handover", trio_samples["ivy_async"]),
+    )  # fmt: skip
+
+
+def _memory_ladder(s: _Setup) -> Iterator[Row]:
+    n = s.cfg.memory_runs
+    rungs = ladder.MEMORY_RUNGS
+    samples = {
+        rung.key: [asyncio.run(ladder.memory_per_parked_task(rung, n)) / 1024.0] for rung in rungs
+    }
+    # (ivy_async's own figure is the memory group's "coroutine at ctx.tick()" row, measured the
+    # same way: it takes seconds under tracemalloc, so it is not measured twice.)
+    yield from _ladder_rows(f"memory per parked task ({n} tasks)", "asyncio", rungs, samples, "KiB")
+
+
+def _busy_ladder(s: _Setup) -> Iterator[Row]:
+    cfg = s.cfg
+    n, ticks = s.big, max(1, cfg.ticks // 10)  # a tenth of the busy rows' ticks: seconds
+    rungs = ladder.BUSY_RUNGS
+    sides: dict[str, Sample] = {
+        rung.key: partial(lambda r: asyncio.run(ladder.busy_rung_us(r, n, ticks)), rung)
+        for rung in rungs
+    }
+    sides["ivy_async"] = partial(_ivy.run_on, "asyncio", _ivy.busy_coroutine_us, n, ticks)
+    samples = _interleaved(cfg.rounds, sides)
+    yield from _ladder_rows(
+        f"busy N={n}", "asyncio", rungs, samples, "µs/tick",
+        ("ivy_async's busy coroutine commands", samples["ivy_async"]),
+    )  # fmt: skip
+
+
+@_group("floors")
+def _floors(s: _Setup) -> Iterator[Row]:
+    """The floor ladders (``benchmarks/peers/ladder.py``): each rung is the bare event-loop
+    floor plus the work of one more guarantee ivy_async keeps, with ivy_async's own figure on
+    top; every row is × the bottom rung, and its note says how far it is from the step below.
+    Handover (asyncio, and trio), memory per parked task (ivy_async's figure: the memory
+    group's), and the busy tick (N = the largest size, a tenth of the ticks). The figures
+    explain the handover, memory and busy rows' misses; no target is judged here."""
+    if "asyncio" not in s.backends:  # pragma: no cover - asyncio is always there
+        return
+    yield from _handover_ladder(s)
+    yield from _memory_ladder(s)
+    yield from _busy_ladder(s)
 
 
 @_group("periodic loop")

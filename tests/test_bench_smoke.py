@@ -33,9 +33,43 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     memory = [row["name"] for row in report["rows"] if row["group"] == "memory"]
     assert sum("coroutine" in name for name in memory) == 3
     assert sum("built" in name for name in memory) == 2
+    # The floor ladders: every rung of each, each against its bottom rung, ivy_async on top.
+    floors = [row for row in report["rows"] if row["group"] == "floors"]
+    rungs = {row["name"].split(":")[0] for row in floors}
+    assert {f"handover {key}" for key in ("a", "b", "b'", "c", "c'", "d", "e", "f")} <= rungs
+    assert {f"busy N=10 {key}" for key in ("a", "a'", "b", "c")} <= rungs
+    assert sum(row["name"].startswith("memory per parked task") for row in floors) == 5
+    assert all(row["ratio"] is not None and row["target"] == "" for row in floors)
     # Every row with a target says it, so a full run judges each one.
     targeted = [row for row in report["rows"] if row["target"]]
     assert any("commands2" in row["target"] for row in targeted)
+
+
+def test_a_floor_rung_that_skips_its_work_is_refused() -> None:
+    from benchmarks.peers.ladder import HANDOVER_RUNGS, _check_handover, _Counts
+
+    counts = _Counts()
+    counts.victims = counts.newcomers = 3
+    counts.caught = 2  # one victim's scope did not catch its own cancellation
+    with pytest.raises(RuntimeError, match=r"rung b .*their own cancellation: 2 of 3"):
+        _check_handover(HANDOVER_RUNGS[1], counts, [], 3)
+    counts.caught = 3
+    _check_handover(HANDOVER_RUNGS[1], counts, [], 3)
+    with pytest.raises(RuntimeError, match="rung b: a task failed: ValueError"):
+        _check_handover(HANDOVER_RUNGS[1], counts, [ValueError("boom")], 3)
+
+
+def test_the_floor_ladders_refuse_an_empty_measure() -> None:
+    import asyncio
+
+    from benchmarks.peers import ladder
+
+    with pytest.raises(ValueError, match="samples must be >= 1, not 0"):
+        asyncio.run(ladder.handover_rung_us(ladder.HANDOVER_RUNGS[0], 0))
+    with pytest.raises(ValueError, match="n must be >= 1, not 0"):
+        asyncio.run(ladder.memory_per_parked_task(ladder.MEMORY_RUNGS[0], 0))
+    with pytest.raises(ValueError, match="n must be >= 1, not -1"):
+        asyncio.run(ladder.busy_rung_us(ladder.BUSY_RUNGS[0], -1, 5))
 
 
 def test_only_runs_the_groups_named(tmp_path: Path) -> None:

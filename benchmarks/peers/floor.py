@@ -13,7 +13,8 @@ Run ``python -m benchmarks.peers.floor`` for a quick self check.
 from __future__ import annotations
 
 import asyncio
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Coroutine
+from typing import TYPE_CHECKING, Any
 
 from ._timing import clock_ns, gc_paused, median
 
@@ -26,15 +27,17 @@ _WARMUP_TICKS = 20
 
 
 class _AsyncioGate:
-    """One shared future per tick plus a countdown the last woken task resolves."""
+    """One shared future per tick plus a countdown the last woken task resolves (and a
+    generation, which only the floor ladder's driver reads)."""
 
-    __slots__ = ("done", "remaining", "started", "tick")
+    __slots__ = ("done", "gen", "remaining", "started", "tick")
 
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self.tick: asyncio.Future[None] = loop.create_future()
         self.done: asyncio.Future[None] = loop.create_future()
         self.remaining = 0
         self.started = 0
+        self.gen = 0
 
 
 async def _asyncio_parker(gate: _AsyncioGate) -> None:
@@ -46,10 +49,16 @@ async def _asyncio_parker(gate: _AsyncioGate) -> None:
             gate.done.set_result(None)
 
 
-async def _asyncio_round(n: int, ticks: int) -> float:
+Parker = Callable[[_AsyncioGate], Coroutine[Any, Any, None]]
+
+
+async def _asyncio_round(n: int, ticks: int, parker: Parker | None = None) -> float:
+    """µs per tick over ``ticks`` ticks of ``n`` tasks running ``parker`` (default: the bare
+    floor's); the floor ladder (`.ladder`) passes the waits it climbs."""
     loop = asyncio.get_running_loop()
     gate = _AsyncioGate(loop)
-    tasks = [loop.create_task(_asyncio_parker(gate)) for _ in range(n)]
+    park = _asyncio_parker if parker is None else parker
+    tasks = [loop.create_task(park(gate)) for _ in range(n)]
     while gate.started < n:
         await asyncio.sleep(0)
 

@@ -521,9 +521,9 @@ def _memory(s: _Setup) -> Iterator[Row]:
 # -- the floor ladders: what each guarantee costs on the bare event loop (peers/ladder.py) --------
 
 
-def _rung_note(rungs: Sequence[ladder.Rung], values: dict[str, float], i: int) -> str:
+def _rung_note(rungs: Sequence[ladder.Rung], values: dict[str, float], i: int, unit: str) -> str:
     """How far rung ``i`` is from the step below it: the rung before it on the ladder, or for a
-    side rung the rung it is an alternative to (the last one climbed before it)."""
+    side rung the last rung climbed before it."""
     rung = rungs[i]
     below = [r for r in rungs[:i] if not r.side]
     if not below:
@@ -531,8 +531,8 @@ def _rung_note(rungs: Sequence[ladder.Rung], values: dict[str, float], i: int) -
     base = below[-1]
     delta = values[rung.key] - values[base.key]
     if rung.side:
-        return f"{delta:+.2f} against rung {base.key} (a side rung: not climbed on)"
-    return f"{delta:+.2f} over rung {base.key}"
+        return f"against rung {base.key}: {delta:+.2f} {unit} (a side rung: not climbed on)"
+    return f"step from rung {base.key}: {delta:+.2f} {unit}"
 
 
 def _ladder_rows(
@@ -541,11 +541,11 @@ def _ladder_rows(
     rungs: Sequence[ladder.Rung],
     samples: dict[str, list[float]],
     unit: str,
-    top: tuple[str, list[float]] | None = None,
+    top: tuple[str, list[float], str] | None = None,
 ) -> Iterator[Row]:
     """One row per rung (its median, × the bottom rung), then ivy_async's own figure (``top``:
-    its name and samples), if any, beside the same floor, all from the same interleaved
-    rounds."""
+    its name, its samples and the key of the rung it climbs from), if any, beside the same
+    floor, all from the same interleaved rounds."""
     values = {key: _median(got) for key, got in samples.items()}
     floor_key = rungs[0].key
     for i, rung in enumerate(rungs):
@@ -557,13 +557,12 @@ def _ladder_rows(
             unit=unit,
             peer=f"rung {floor_key} (bare floor)",
             peer_value=values[floor_key],
-            note=_rung_note(rungs, values, i),
+            note=_rung_note(rungs, values, i, unit),
             samples={"rung": samples[rung.key], "floor": samples[floor_key]},
         )
     if top is not None:
-        name, got = top
+        name, got, over = top
         value = _median(got)
-        last = [r for r in rungs if not r.side][-1]
         yield Row(
             group="floors",
             name=f"{what}: {name}",
@@ -572,7 +571,7 @@ def _ladder_rows(
             unit=unit,
             peer=f"rung {floor_key} (bare floor)",
             peer_value=values[floor_key],
-            note=f"{value - values[last.key]:+.2f} over rung {last.key}: the guarantees not "
+            note=f"over rung {over}: {value - values[over]:+.2f} {unit}, the guarantees not "
             "on the ladder",
             samples={"ivy_async": got, "floor": samples[floor_key]},
         )
@@ -591,7 +590,7 @@ def _handover_ladder(s: _Setup) -> Iterator[Row]:
     samples = _interleaved(cfg.rounds, sides)
     yield from _ladder_rows(
         "handover", "asyncio", rungs, samples, "µs",
-        ("ivy_async's coroutine → coroutine handover", samples["ivy_async"]),
+        ("ivy_async's coroutine → coroutine handover", samples["ivy_async"], "f'"),
     )  # fmt: skip
     floor = _median(samples["floor row"])
     yield Row(
@@ -618,7 +617,7 @@ def _handover_ladder(s: _Setup) -> Iterator[Row]:
     trio_samples = _interleaved(cfg.rounds, trio_sides)
     yield from _ladder_rows(
         "handover", "trio", trio_rungs, trio_samples, "µs",
-        ("ivy_async's coroutine → coroutine handover", trio_samples["ivy_async"]),
+        ("ivy_async's coroutine → coroutine handover", trio_samples["ivy_async"], "c"),
     )  # fmt: skip
 
 
@@ -645,7 +644,7 @@ def _busy_ladder(s: _Setup) -> Iterator[Row]:
     samples = _interleaved(cfg.rounds, sides)
     yield from _ladder_rows(
         f"busy N={n}", "asyncio", rungs, samples, "µs/tick",
-        ("ivy_async's busy coroutine commands", samples["ivy_async"]),
+        ("ivy_async's busy coroutine commands", samples["ivy_async"], "c"),
     )  # fmt: skip
 
 

@@ -199,6 +199,7 @@ class HandoverRung:
     own_scope: bool = False
     spawn: str = "loop"
     shielded_hook: bool = False
+    sync_hook: bool = False
     cancel_soon: bool = False
     decided: bool = False
     driven: bool = False
@@ -234,6 +235,11 @@ HANDOVER_RUNGS: tuple[HandoverRung, ...] = (
         own_scope=True, spawn="ivy", shielded_hook=True, cancel_soon=True, decided=True,
         driven=True,
     ),
+    HandoverRung(
+        "f'", "f, its end hook synchronous (no shield: the handover rows' victim)",
+        own_scope=True, spawn="ivy", sync_hook=True, cancel_soon=True, decided=True,
+        driven=True, side=True,
+    ),
 )  # fmt: skip
 """The asyncio handover ladder, bottom up (side rungs after the rung they are measured against).
 
@@ -248,7 +254,8 @@ What each rung stands for in ivy_async (on asyncio):
   callback); **c'**: the anyio task group it replaced.
 - **d**: the victim's end hooks run in its own task once the body has left its scope, inside a
   shielded scope while they await (``_end_hooks``); ivy_async pays the shield only for a hook
-  that awaits (the handover group's victim has a synchronous one, and skips it).
+  that awaits. The handover rows' victim has a synchronous one, which skips it: **f'** is the
+  ladder's top as those rows climb it.
 - **e**: ``schedule()`` decides at once and returns; the cancellation reaches the victim from the
   loop's callback, and the newcomer's start is a queued job that the victim's task, free of
   command code once its hooks are over, runs itself (``drain_jobs``), with no reactor round trip.
@@ -362,9 +369,8 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
     errors: list[BaseException] = []
     counts = _Counts()
     spawn = _spawner(rung.spawn, loop, tg, keep, live, errors)
-    own_scope, shielded, cancel_soon, decided, driven = (
-        rung.own_scope, rung.shielded_hook, rung.cancel_soon, rung.decided, rung.driven
-    )  # fmt: skip
+    own_scope, shielded, sync_hook = rung.own_scope, rung.shielded_hook, rung.sync_hook
+    cancel_soon, decided, driven = rung.cancel_soon, rung.decided, rung.driven
 
     async def newcomer_body() -> None:
         marks[0] = clock_ns()  # its first line
@@ -394,6 +400,9 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
     async def end_hook() -> None:
         counts.hooks += 1
 
+    def sync_end_hook() -> None:
+        counts.hooks += 1
+
     async def victim_body() -> None:
         while True:
             await _tick()
@@ -418,6 +427,8 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
         if shielded:
             with new_scope(shield=True):
                 await end_hook()
+        elif sync_hook:
+            sync_end_hook()
         if decided:
             while jobs:  # the decision's jobs, drained by the task the end left free
                 job, args = jobs.popleft()
@@ -477,13 +488,13 @@ def _check_handover(
         "victims": total,
         "newcomers": total,
         "scopes that caught their own cancellation": total if rung.own_scope else 0,
-        "shielded end hooks": total if rung.shielded_hook else 0,
+        "end hooks": total if rung.shielded_hook or rung.sync_hook else 0,
     }
     got = {
         "victims": counts.victims,
         "newcomers": counts.newcomers,
         "scopes that caught their own cancellation": counts.caught,
-        "shielded end hooks": counts.hooks,
+        "end hooks": counts.hooks,
     }
     if errors:
         raise RuntimeError(f"handover rung {rung.key}: a task failed: {errors[0]!r}")

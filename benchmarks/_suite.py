@@ -523,16 +523,16 @@ def _memory(s: _Setup) -> Iterator[Row]:
 
 def _rung_note(rungs: Sequence[ladder.Rung], values: dict[str, float], i: int, unit: str) -> str:
     """How far rung ``i`` is from the step below it: the rung before it on the ladder, or for a
-    side rung the last rung climbed before it."""
+    side rung the one it names (``over``), else the last rung climbed before it."""
     rung = rungs[i]
     below = [r for r in rungs[:i] if not r.side]
     if not below:
         return "the floor"
-    base = below[-1]
-    delta = values[rung.key] - values[base.key]
+    base = below[-1].key if not rung.over else rung.over
+    delta = values[rung.key] - values[base]
     if rung.side:
-        return f"against rung {base.key}: {delta:+.2f} {unit} (a side rung: not climbed on)"
-    return f"step from rung {base.key}: {delta:+.2f} {unit}"
+        return f"against rung {base}: {delta:+.2f} {unit} (a side rung: not climbed on)"
+    return f"step from rung {base}: {delta:+.2f} {unit}"
 
 
 def _ladder_rows(

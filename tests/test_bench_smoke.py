@@ -36,7 +36,9 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
     # The floor ladders: every rung of each, each against its bottom rung, ivy_async on top.
     floors = [row for row in report["rows"] if row["group"] == "floors"]
     rungs = {row["name"].split(":")[0] for row in floors}
-    assert {f"handover {key}" for key in ("a", "b", "b'", "c", "c'", "d", "e", "f", "f'")} <= rungs
+    assert {
+        f"handover {key}" for key in ("a", "b", "b'", "c", "c'", "d", "e", "f", "f'", "f''")
+    } <= rungs
     assert {f"busy N=10 {key}" for key in ("a", "a'", "b", "c")} <= rungs
     assert sum(row["name"].startswith("memory per parked task") for row in floors) == 5
     assert all(row["ratio"] is not None and row["target"] == "" for row in floors)

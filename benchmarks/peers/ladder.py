@@ -5,7 +5,7 @@ rung below it plus ONE piece of the work ivy_async does to keep that guarantee, 
 event loop and anyio alone (no ivy_async), so the step from one rung to the next is what that
 guarantee costs at the least. A *side* rung (its key primed) is an alternative to the step
 just climbed, or an addition ivy_async does not make: it is measured against the last rung
-climbed before it, and is not climbed on.
+climbed before it (or the one it names), and is not climbed on.
 
 - **Handover** (:data:`HANDOVER_RUNGS`, :func:`handover_rung_us`): a task parked at the tick is
   cancelled, its end runs and starts a newcomer's task, whose first line ends the sample; the
@@ -66,7 +66,7 @@ _WARMUP = 20
 class Rung(Protocol):
     """What every ladder's rungs have: a key (``"a"`` at the bottom; a side rung's has a
     prime), what the rung adds, and whether it is a side rung (measured against the last rung
-    climbed before it, not climbed on)."""
+    climbed before it, or the rung ``over`` names, and not climbed on)."""
 
     @property
     def key(self) -> str: ...
@@ -74,6 +74,8 @@ class Rung(Protocol):
     def name(self) -> str: ...
     @property
     def side(self) -> bool: ...
+    @property
+    def over(self) -> str: ...
 
 
 class _Tick:
@@ -205,6 +207,8 @@ class HandoverRung:
     driven: bool = False
     side: bool = False
     """A side rung: measured against the last rung climbed before it, not climbed on."""
+    over: str = ""
+    """The key of the rung a side rung is measured against, if not the last one climbed."""
 
 
 HANDOVER_RUNGS: tuple[HandoverRung, ...] = (
@@ -240,6 +244,10 @@ HANDOVER_RUNGS: tuple[HandoverRung, ...] = (
         own_scope=True, spawn="ivy", sync_hook=True, cancel_soon=True, decided=True,
         driven=True, side=True,
     ),
+    HandoverRung(
+        "f''", "f', no anyio scopes: task.cancel(), uncancel() (rung b given up)",
+        spawn="ivy", sync_hook=True, decided=True, driven=True, side=True, over="f'",
+    ),
 )  # fmt: skip
 """The asyncio handover ladder, bottom up (side rungs after the rung they are measured against).
 
@@ -255,7 +263,8 @@ What each rung stands for in ivy_async (on asyncio):
 - **d**: the victim's end hooks run in its own task once the body has left its scope, inside a
   shielded scope while they await (``_end_hooks``); ivy_async pays the shield only for a hook
   that awaits. The handover rows' victim has a synchronous one, which skips it: **f'** is the
-  ladder's top as those rows climb it.
+  ladder's top as those rows climb it. **f''** is f' without rung b's guarantee (the run's
+  task itself cancelled, and uncancelled once its body has left): what b costs at the top.
 - **e**: ``schedule()`` decides at once and returns; the cancellation reaches the victim from the
   loop's callback, and the newcomer's start is a queued job that the victim's task, free of
   command code once its hooks are over, runs itself (``drain_jobs``), with no reactor round trip.
@@ -382,6 +391,9 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
         with new_scope():
             await _drive(_Strand(newcomers_gate), newcomer_body())
 
+    async def newcomer_driven_unscoped() -> None:
+        await _drive(_Strand(newcomers_gate), newcomer_body())
+
     async def newcomer_scoped() -> None:
         with new_scope():
             marks[0] = clock_ns()  # its first line
@@ -395,7 +407,10 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
         first[0].set_result(None)
         await parked
 
-    newcomer = newcomer_driven if driven else newcomer_scoped if own_scope else newcomer_bare
+    newcomer = (
+        (newcomer_driven if own_scope else newcomer_driven_unscoped) if driven
+        else newcomer_scoped if own_scope else newcomer_bare
+    )  # fmt: skip
 
     async def end_hook() -> None:
         counts.hooks += 1
@@ -436,7 +451,34 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
         else:
             spawn(newcomer)
 
-    victim = victim_scoped if own_scope else victim_bare
+    async def victim_unscoped(tick: asyncio.Future[None]) -> None:
+        # The run's end without a scope of its own: the task itself is cancelled, and takes
+        # the cancellation back (``uncancel``, as a scope that caught it does) to end its run.
+        counts.victims += 1
+        try:
+            if driven:
+                await _drive(_Strand(_Gate(tick)), victim_body())
+            else:
+                await tick
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None and sys.version_info >= (3, 11):
+                task.uncancel()  # type: ignore[attr-defined,unused-ignore]
+            counts.caught += 1
+        if sync_hook:
+            sync_end_hook()
+        if decided:
+            while jobs:
+                job, args = jobs.popleft()
+                job(*args)
+        else:
+            spawn(newcomer)
+
+    victim = (
+        victim_scoped if own_scope
+        else victim_unscoped if driven or decided or sync_hook
+        else victim_bare
+    )  # fmt: skip
 
     # What the handover's decision does to the victim, and when the newcomer starts.
     def decide_task(task: asyncio.Task[None] | None) -> None:
@@ -455,8 +497,14 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
         jobs.append((spawn, (newcomer,)))
         loop.call_soon(_cancel, scopes[0])
 
+    def decide_queued_task(task: asyncio.Task[None] | None) -> None:
+        assert task is not None
+        jobs.append((spawn, (newcomer,)))
+        task.cancel()
+
     decide = (
-        decide_queued if decided else decide_soon if cancel_soon
+        (decide_queued if own_scope else decide_queued_task) if decided
+        else decide_soon if cancel_soon
         else decide_scope if own_scope else decide_task
     )  # fmt: skip
 
@@ -484,16 +532,17 @@ async def _handover(rung: HandoverRung, samples: int, tg: anyio.abc.TaskGroup | 
 def _check_handover(
     rung: HandoverRung, counts: _Counts, errors: list[BaseException], total: int
 ) -> None:
+    bare_end = rung.driven or rung.decided or rung.sync_hook  # a victim without a scope
     want = {
         "victims": total,
         "newcomers": total,
-        "scopes that caught their own cancellation": total if rung.own_scope else 0,
+        "victims that caught their own cancellation": total if rung.own_scope or bare_end else 0,
         "end hooks": total if rung.shielded_hook or rung.sync_hook else 0,
     }
     got = {
         "victims": counts.victims,
         "newcomers": counts.newcomers,
-        "scopes that caught their own cancellation": counts.caught,
+        "victims that caught their own cancellation": counts.caught,
         "end hooks": counts.hooks,
     }
     if errors:
@@ -519,6 +568,7 @@ class TrioHandoverRung:
     anyio_group: bool = False
     shielded_hook: bool = False
     side: bool = False
+    over: str = ""
 
 
 TRIO_HANDOVER_RUNGS: tuple[TrioHandoverRung, ...] = (
@@ -624,6 +674,7 @@ class MemoryRung:
     spawn: str = "loop"
     driven: bool = False
     side: bool = False
+    over: str = ""
 
 
 MEMORY_RUNGS: tuple[MemoryRung, ...] = (
@@ -737,6 +788,7 @@ class BusyRung:
     name: str
     wait: str
     side: bool = False
+    over: str = ""
 
 
 BUSY_RUNGS: tuple[BusyRung, ...] = (

@@ -40,7 +40,7 @@ def test_smoke_run_measures_every_row_and_writes_json(tmp_path: Path) -> None:
         f"handover {key}" for key in ("a", "b", "b'", "c", "c'", "d", "e", "f", "f'", "f''")
     } <= rungs
     assert {f"busy N=10 {key}" for key in ("a", "a'", "b", "c")} <= rungs
-    assert sum(row["name"].startswith("memory per parked task") for row in floors) == 5
+    assert sum(row["name"].startswith("memory per parked task") for row in floors) == 6
     assert all(row["ratio"] is not None and row["target"] == "" for row in floors)
     # Every row with a target says it, so a full run judges each one.
     targeted = [row for row in report["rows"] if row["target"]]

@@ -692,6 +692,10 @@ MEMORY_RUNGS: tuple[MemoryRung, ...] = (
         "d", "+ its body stepped by a delegating driver",
         own_scope=True, spawn="ivy", driven=True,
     ),
+    MemoryRung(
+        "d'", "d without its anyio CancelScope (rung b given up)",
+        spawn="ivy", driven=True, side=True,
+    ),
 )  # fmt: skip
 """The memory ladder, bottom up (side rungs after the rung they are measured against)."""
 
@@ -739,7 +743,13 @@ async def _memory(rung: MemoryRung, n: int, tg: anyio.abc.TaskGroup | None) -> f
         with new_scope():
             await _drive(_Strand(gate), body())
 
-    fn = driven if rung.driven else scoped if rung.own_scope else bare
+    async def driven_unscoped(gate: _Gate) -> None:
+        await _drive(_Strand(gate), body())
+
+    fn = (
+        (driven if rung.own_scope else driven_unscoped) if rung.driven
+        else scoped if rung.own_scope else bare
+    )  # fmt: skip
 
     warm = _Gate(loop.create_future())
     spawn(fn, warm)

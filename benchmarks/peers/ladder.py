@@ -60,8 +60,6 @@ __all__ = [
 
 _WARMUP = 20
 
-# -- the driver: what stepping a body through ivy_async's delegating driver costs ---------------
-
 
 class Rung(Protocol):
     """What every ladder's rungs have: a key (``"a"`` at the bottom; a side rung's has a
@@ -76,6 +74,9 @@ class Rung(Protocol):
     def side(self) -> bool: ...
     @property
     def over(self) -> str: ...
+
+
+# -- the driver: what stepping a body through ivy_async's delegating driver costs ---------------
 
 
 class _Tick:
@@ -189,11 +190,12 @@ class HandoverRung:
     hook is a coroutine awaited inside a shielded cancel scope once the body has left its own.
     ``cancel_soon``: ``scope.cancel()`` runs in a callback of the loop's own (``call_soon``),
     where there is no current task, rather than in the deciding task (anyio's ``cancel()``
-    formats the current task's repr into its reason). ``decided`` (with ``cancel_soon``): the
-    handover is decided synchronously, as ``schedule()`` decides: the decision queues the
-    newcomer's start as a job and hands the cancellation to the loop's callback; the victim's
-    task, its hook over, drains the queue. ``driven``: every body is stepped by a delegating
-    driver (:func:`_drive`).
+    formats the current task's repr into its reason). ``decided``: the handover is decided
+    synchronously, as ``schedule()`` decides: the decision queues the newcomer's start as a job
+    and cancels the victim (its scope from the loop's callback, or without ``own_scope`` its
+    task, which takes the cancellation back with ``uncancel()`` once its body has left); the
+    victim's task, its hook over, drains the queue. ``driven``: every body is stepped by a
+    delegating driver (:func:`_drive`).
     """
 
     key: str

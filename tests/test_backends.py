@@ -9,6 +9,7 @@ The gate and the timers each backend provides are `tests/test_gate.py`'s and
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import anyio
 import pytest
@@ -109,3 +110,83 @@ async def test_forced_makes_every_scheduler_take_the_portable_backend() -> None:
             assert backend_of(sched) is portable_backend()
             assert portable_backend().name == "portable"
     assert current_backend() is not portable_backend() or sys.version_info < (3, 11)
+
+
+async def _open_and_close_spawns(body: object) -> BaseException | None:
+    """As a scheduler does on trio: open the backend's spawns inside a task group, spawn
+    ``body``, cancel everything from a scope outside, let the task end, then close the spawns
+    on the way out; return what closing them raised."""
+    backend = current_backend()
+    raised: BaseException | None = None
+    with anyio.CancelScope() as outside:
+        async with anyio.create_task_group() as tg:
+            spawn, close = await backend.open_spawner(tg, lambda exc: None, set())
+            assert close is not None  # trio's tasks live in a nursery of the scheduler's own
+            try:
+                spawn(body, name="run task")
+                await anyio.sleep(0)  # the task starts and waits
+                outside.cancel()
+                await anyio.sleep_forever()
+            finally:
+                with anyio.CancelScope(shield=True):  # the cancelled task ends first, as in
+                    for _ in range(3):  # a scheduler's shutdown
+                        await anyio.sleep(0)
+                try:
+                    await close()
+                except BaseException as exc:  # (the task group hands it on regardless)
+                    raised = exc
+                    raise
+    assert outside.cancelled_caught
+    return raised
+
+
+@pytest.mark.parametrize("anyio_backend", ["trio"])
+async def test_tasks_cancelled_from_outside_close_without_an_exception_group() -> None:
+    # The cancellation a run's task takes from a scope outside the scheduler's (the robot's
+    # block cancelled) must reach that scope as a cancellation, caught there, not as a group
+    # of them out of the nursery (which then also skipped closing the task group).
+    async def waits() -> None:
+        await anyio.sleep_forever()
+
+    with anyio.fail_after(LIMIT):
+        assert await _open_and_close_spawns(waits) is None
+
+
+@pytest.mark.parametrize("anyio_backend", ["trio"])
+async def test_a_task_s_failure_is_handed_on_by_the_spawns_closer() -> None:
+    async def fails() -> None:
+        try:
+            await anyio.sleep_forever()
+        finally:
+            raise LookupError("an internal error in a run's task")
+
+    with anyio.fail_after(LIMIT), pytest.raises(BaseException, match="Trio nursery") as caught:
+        await _open_and_close_spawns(fails)
+    group: Any = caught.value  # an exception group (the builtin one from Python 3.11 on)
+    assert group.subgroup(LookupError) is not None
+
+
+async def test_the_task_group_closes_even_when_closing_the_spawns_fails() -> None:
+    # The scheduler's exit closes what the backend opened to spawn into (trio: its nursery),
+    # then the task group, whatever the first raises: a task group left open corrupts the
+    # entering task's cancel scopes (trio refuses every later exit).
+    with anyio.fail_after(LIMIT), pytest.raises(LookupError, match="closing the spawns"):
+        async with Scheduler(period=None, clock=VirtualClock()) as sched:
+            kernel = kernel_of(sched)
+            opened = kernel.close_spawns
+
+            async def failing() -> None:
+                if opened is not None:
+                    await opened()
+                raise LookupError("closing the spawns failed")
+
+            kernel.close_spawns = failing
+            sched.schedule(Command(_ticking, name="r"))
+            await sched.settle()
+    with anyio.CancelScope():  # the task's scope stack is whole: this enters and leaves
+        await anyio.sleep(0)
+
+
+async def _ticking(ctx: Context) -> None:
+    while True:
+        await ctx.tick()

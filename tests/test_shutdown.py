@@ -92,6 +92,26 @@ async def test_outside_cancellation_ends_every_run(clock: VirtualClock) -> None:
     _check_all_ended(log, runs)
 
 
+async def test_outside_cancellation_reaching_a_task_first_leaves_the_block_cleanly(
+    clock: VirtualClock,
+) -> None:
+    """A body whose task first runs in an already cancelled block takes the outer cancellation
+    itself (before the shutdown ends its run): the block still ends with that cancellation
+    alone, caught by the scope that made it, not an exception group nor a corrupted scope
+    stack (on trio, the runs' tasks live in a nursery of the scheduler's own)."""
+    log = Log()
+    runs: dict[str, object] = {}
+    with anyio.CancelScope() as scope:
+        async with Scheduler(period=None, clock=clock) as sched:
+            runs = await _start(sched, _match(log))
+            late = sched.schedule(ticking(log, "late"))  # its task has not run yet
+            scope.cancel()
+            await anyio.sleep_forever()
+    assert scope.cancelled_caught
+    _check_all_ended(log, runs)
+    assert late.state is RunState.INTERRUPTED
+
+
 async def test_shutdown_starts_and_resumes_nothing(clock: VirtualClock) -> None:
     log = Log()
     scheduled_in_hook: list[RunState] = []

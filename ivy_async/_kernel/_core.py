@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from ivy_async._scheduler import Scheduler
     from ivy_async._watchdog import Unwatched, Watchdog
 
-    from ._backends import Backend, Spawn
+    from ._backends import Backend, Closer, Spawn
     from ._driver import Strand
     from ._fatal import Fatal
     from ._hooks import Hooks
@@ -73,6 +73,7 @@ class Kernel:
         "cancelled_exc",
         "clock",
         "clock_fault",
+        "close_spawns",
         "closing",
         "events",
         "fatal",
@@ -151,6 +152,9 @@ class Kernel:
         self.tg: anyio.abc.TaskGroup | None = None
         self.spawn: Spawn = _not_entered
         """Starts a task of a run (a body, a group's child): the backend's, made on entry."""
+        self.close_spawns: Closer | None = None
+        """What closes what the backend opened to spawn into (trio: its nursery), first at the
+        exit."""
         self.tasks: set[Any] = set()
         """Tasks the backend started outside the task group, till they are done."""
         self.loop_scope: anyio.CancelScope | None = None
@@ -249,7 +253,9 @@ class Kernel:
         """On entry: the task group, and the running event loop's backend (`take_backend`)."""
         tg = anyio.create_task_group()
         await tg.__aenter__()
-        return self.take_backend(current_backend(), tg)
+        backend = self.take_backend(current_backend(), tg)
+        self.spawn, self.close_spawns = await backend.open_spawner(tg, self.fatal.abort, self.tasks)
+        return backend
 
     def start_tasks(self, clock: Clock) -> None:
         """Once entered: the reactor, and the periodic loop on ``clock`` (if it has a period)."""
@@ -280,8 +286,12 @@ class Kernel:
         tg = self.tg
         assert tg is not None
         await self.join_tasks()
-        tg.cancel_scope.cancel()
-        await tg.__aexit__(None, None, None)
+        try:
+            if self.close_spawns is not None:
+                await self.close_spawns()
+        finally:
+            tg.cancel_scope.cancel()
+            await tg.__aexit__(None, None, None)
 
     async def settle(self, caller: Inside | None) -> None:
         """``Scheduler.settle()`` (its checks made), from ``caller``'s code (None: the host)."""
@@ -338,13 +348,13 @@ class Kernel:
         return scheduler_var.set(self.sched)
 
     def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:
-        """On entry: the backend's gate, timers, spawns, events and cancellation from now on."""
+        """On entry: the backend's gate, timers, events and cancellation from now on (its
+        spawns follow: `open`)."""
         self.backend = backend
         self.tg = tg
         self.cancelled_exc = backend.cancelled_exc()
         self.gate = backend.tick_gate()
         self.timers = backend.timers()
-        self.spawn = backend.spawner(tg, self.fatal.abort, self.tasks)
         self.cancel_scope = backend.cancel
         self.new_scope = backend.cancel_scope_class()
         self.call_soon = backend.call_soon()

@@ -27,7 +27,7 @@ from __future__ import annotations
 import contextlib
 import sys
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Backend",
+    "Closer",
     "Spawn",
     "current_backend",
     "forced",
@@ -51,6 +52,9 @@ __all__ = [
 
 Spawn = Callable[..., Any]
 """``spawn(fn, *args, name=...)``: start ``fn(*args)`` as a body's task (`Backend.spawner`)."""
+
+Closer = Callable[[], Awaitable[None]]
+"""What closes what a spawner opened, at the scheduler's exit (`Backend.open_spawner`)."""
 
 
 class Backend(ABC):
@@ -79,6 +83,17 @@ class Backend(ABC):
         and the set of tasks started outside the task group (`join` waits for them). Here, a
         task of the task group (which waits for its own, and hands on what they raise)."""
         return task_group.start_soon
+
+    async def open_spawner(
+        self,
+        task_group: anyio.abc.TaskGroup,
+        abort: Callable[[BaseException], None],
+        tasks: set[Any],
+    ) -> tuple[Spawn, Closer | None]:
+        """`spawner`, for a backend that must first open something inside the task group to
+        spawn into (called once, on entry, in the entering task), and what closes that at the
+        exit before the task group closes (``None``: nothing to close)."""
+        return self.spawner(task_group, abort, tasks), None
 
     async def join(self, tasks: set[Any]) -> None:
         """Wait for the tasks in ``tasks`` (started by the spawner outside the task group)

@@ -25,6 +25,9 @@ from ivy_async._kernel._park import Sleep, TickGate, Timers
 from ivy_async._sigint import guard_trio_sigint
 
 if TYPE_CHECKING:
+    import anyio.abc
+
+    from ivy_async._kernel._backends import Closer, Spawn
     from ivy_async._kernel._driver import Strand
 
 __all__ = ["TrioBackend", "TrioGate", "TrioTimers", "backend"]
@@ -102,6 +105,37 @@ class TrioBackend(Backend):
         # A Ctrl+C landing in our bookkeeping, not in command code, must not leave a count
         # half-updated (the shutdown then waits for it forever): trio defers it (_sigint).
         return guard_trio_sigint()
+
+    async def open_spawner(
+        self,
+        task_group: anyio.abc.TaskGroup,
+        abort: Callable[[BaseException], None],
+        tasks: set[Any],
+    ) -> tuple[Spawn, Closer | None]:
+        """A run's task in a trio nursery of the scheduler's own, opened right inside its task
+        group (as anyio's task group opens its own nursery), without anyio's task handle: its
+        wrapper coroutine and cancel scope are one more frame stepped at every slice and one
+        more scope per task, about a fifth of a handover on trio. The run's own cancel scope is
+        what cancels a run's task, as before; the nursery is closed first at the exit."""
+        manager = trio.open_nursery()
+        nursery = await manager.__aenter__()
+
+        async def close() -> None:
+            nursery.cancel_scope.cancel()  # every run has ended: only their tasks' ends remain
+            try:
+                await manager.__aexit__(None, None, None)
+            except BaseException as exc:
+                # Tasks cancelled from a scope outside the scheduler's (its block was
+                # cancelled) hand that cancellation on: it reaches the exit's next await as
+                # it would have anyway (anyio's task group does the same). Anything else is
+                # a task's failure, handed on.
+                if isinstance(exc, trio.Cancelled):
+                    return
+                split = getattr(exc, "split", None)  # an exception group
+                if split is None or split(trio.Cancelled)[1] is not None:
+                    raise
+
+        return nursery.start_soon, close
 
 
 backend = TrioBackend()

@@ -95,21 +95,29 @@ async def test_outside_cancellation_ends_every_run(clock: VirtualClock) -> None:
 async def test_outside_cancellation_reaching_a_task_first_leaves_the_block_cleanly(
     clock: VirtualClock,
 ) -> None:
-    """A body whose task first runs in an already cancelled block takes the outer cancellation
-    itself (before the shutdown ends its run): the block still ends with that cancellation
-    alone, caught by the scope that made it, not an exception group nor a corrupted scope
-    stack (on trio, the runs' tasks live in a nursery of the scheduler's own)."""
+    """Bodies that take the outer cancellation themselves (before the shutdown ends their
+    runs: one waits in a foreign await, one's task first runs in the cancelled block) still
+    leave the block with that cancellation alone, caught by the scope that made it, not an
+    exception group nor a corrupted scope stack (on trio, the runs' tasks live in a nursery of
+    the scheduler's own). Each run still gets its one end."""
     log = Log()
-    runs: dict[str, object] = {}
+
+    async def foreign(ctx: Context) -> None:
+        await anyio.Event().wait()
+
     with anyio.CancelScope() as scope:
         async with Scheduler(period=None, clock=clock) as sched:
-            runs = await _start(sched, _match(log))
+            waiting = sched.schedule(Command(foreign, name="foreign", requires=("intake",)))
+            running = sched.schedule(ticking(log, "running", requires=("drive",)))
+            await sched.settle()
+            await sched.tick()
             late = sched.schedule(ticking(log, "late"))  # its task has not run yet
             scope.cancel()
             await anyio.sleep_forever()
     assert scope.cancelled_caught
-    _check_all_ended(log, runs)
-    assert late.state is RunState.INTERRUPTED
+    assert [run.state for run in (waiting, running, late)] == [RunState.INTERRUPTED] * 3
+    assert log.of("running").count("end INTERRUPTED") == 1
+    assert log.of("late").count("end INTERRUPTED") <= 1  # none if it never began
 
 
 async def test_shutdown_starts_and_resumes_nothing(clock: VirtualClock) -> None:

@@ -29,10 +29,9 @@ one place it is documented; nothing else of the package is for use outside it.
   ``is_finalized(run)``, ``frames(run)``, ``push_frame``/``pop_frame``, ``strands(run)``,
   ``add_strand``/``drop_strand``, ``since(run)``, ``activation(run)``, ``wake_at(run)``,
   ``now()`` (the scheduler's time: never raises for a failing clock, it holds the last good
-  reading) and
-  ``read_clock(what, then)`` (raises ``ClockError`` when the clock fails); and the parts' public
-  methods it holds: ``ledger`` (`Ledger`: ``owe_slice``/``pay_slice`` for a strand),
-  ``gate.park(strand)``, ``timers.sleep(strand, deadline)`` and
+  reading) and ``read_clock(what, then)`` (raises ``ClockError`` when the clock fails); and the
+  parts' public methods it holds: ``ledger`` (`Ledger`: ``owe_slice``/``pay_slice`` for a
+  strand), ``gate.park(strand)``, ``timers.sleep(strand, deadline)`` and
   ``timers.wait_until(strand, pred)``, ``hooks`` (`Hooks`: ``call``, ``await_all``, ``then``),
   ``arbiter`` (read: ``owner``, ``waiting()``, ``table_sizes()``), ``cancelled_exc``,
   ``closing``.
@@ -41,8 +40,9 @@ one place it is documented; nothing else of the package is for use outside it.
   `portable_backend`.
 
 The scheduler (`ivy_async.Scheduler`) builds its kernel with `Kernel.build`, enters it with
-``take_backend``, and keeps only what is public: its events (``sched.events``), ``snapshot()``
-and ``statistics()`` are unchanged.
+`Kernel.open` (the task group, the backend, and what the backend spawns runs' tasks into), and
+keeps only what is public: its events (``sched.events``), ``snapshot()`` and ``statistics()``
+are unchanged.
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ import re
 from typing import TYPE_CHECKING
 
 from ivy_async._errors import HookTimeoutError
+from ivy_async._events import EVENT_KINDS, Tick
 from ivy_async.events import (
     ClockStep,
     Ended,
@@ -18,8 +19,6 @@ from ivy_async.events import (
     HookFailed,
     Queued,
     Rejected,
-    Resumed,
-    Scheduled,
     Stalled,
     Started,
     Suspended,
@@ -34,21 +33,8 @@ if TYPE_CHECKING:
 
 __all__ = ["WATCHED", "DecisionRecorder"]
 
-WATCHED = (
-    Scheduled,
-    Started,
-    Rejected,
-    Queued,
-    Suspended,
-    Resumed,
-    Ended,
-    Failed,
-    HookFailed,
-    TickOverrun,
-    Stalled,
-    ClockStep,
-)
-"""The events a log listens to."""
+WATCHED = tuple(kind for kind in EVENT_KINDS if kind is not Tick)
+"""The events a log listens to: every kind the scheduler emits but `Tick`."""
 
 _ADDRESS = re.compile(r"0x[0-9a-fA-F]{6,}")
 

@@ -20,7 +20,6 @@ import math
 import os
 from collections.abc import Callable
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import anyio
@@ -30,6 +29,7 @@ from ivy_async import __version__
 from ivy_async._clock import Clock, MonotonicClock
 from ivy_async._errors import IvyError, IvyTypeError, IvyValueError
 from ivy_async._kernel import kernel_of
+from ivy_async._protocols import ClosedOnExit
 from ivy_async._scheduler import Scheduler
 from ivy_async.events import Event
 from ivy_async.sync import SyncScheduler
@@ -309,7 +309,7 @@ class _Writing:
             writer.append(writer.entry(f"/{self._table}/{TIMING}", "string", meta), "string", text)
 
 
-class Log(_Writing):
+class Log(_Writing, ClosedOnExit):
     """A match log, recording or replaying; made by [`record`][ivy_async.replay.record] and
     [`replay`][ivy_async.replay.replay]. The same robot code runs in both modes:
 
@@ -559,17 +559,6 @@ class Log(_Writing):
             self._in_cycle = False
             if self._writer is not None:
                 self._writer.close()
-
-    def __enter__(self) -> Log:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else f"cycle {self._cycle}"

@@ -338,13 +338,12 @@ class Kernel:
             await fatal.raise_fatal()
         self.lifecycle.raise_failure()
 
-    def _be_current(self) -> contextvars.Token[Scheduler | None] | None:
-        """For a host call: this scheduler is ``current_scheduler()`` while it runs, for the
-        user code it runs inline (sync hooks, step programs, bindings) and the bodies it
-        starts, even from a task inside another scheduler's block or older than this one's.
-        Returns what undoes it (None: it was current already)."""
-        if scheduler_var.get() is self.sched:
-            return None
+    def _be_current(self) -> contextvars.Token[Scheduler | None]:
+        """For a host call, when this scheduler is not ``current_scheduler()`` already (the
+        callers test that inline: it is the common case, and costs no call): make it current
+        while the call runs, for the user code it runs inline (sync hooks, step programs,
+        bindings) and the bodies it starts, even from a task inside another scheduler's block or
+        older than this one's. Returns what undoes it."""
         return scheduler_var.set(self.sched)
 
     def take_backend(self, backend: Backend, tg: anyio.abc.TaskGroup) -> Backend:

@@ -51,7 +51,7 @@ __all__ = [
 
 
 Spawn = Callable[..., Any]
-"""``spawn(fn, *args, name=...)``: start ``fn(*args)`` as a body's task (`Backend.spawner`)."""
+"""``spawn(fn, *args, name=...)``: start ``fn(*args)`` as a body's task (`Backend.open_spawner`)."""
 
 Closer = Callable[[], Awaitable[None]]
 """What closes what a spawner opened, at the scheduler's exit (`Backend.open_spawner`)."""
@@ -71,29 +71,20 @@ class Backend(ABC):
     def timers(self) -> Timers:
         """New timers for a scheduler (made inside the running event loop)."""
 
-    def spawner(
-        self,
-        task_group: anyio.abc.TaskGroup,
-        abort: Callable[[BaseException], None],
-        tasks: set[Any],
-    ) -> Spawn:
-        """How a scheduler starts a run's task (a body's, a group child's): ``spawn(fn, *args,
-        name=...)`` starts ``fn(*args)``. Made once, on entry, with the scheduler's task group,
-        the callback that stops everything when a task ends with a base exception (``abort``),
-        and the set of tasks started outside the task group (`join` waits for them). Here, a
-        task of the task group (which waits for its own, and hands on what they raise)."""
-        return task_group.start_soon
-
     async def open_spawner(
         self,
         task_group: anyio.abc.TaskGroup,
         abort: Callable[[BaseException], None],
         tasks: set[Any],
     ) -> tuple[Spawn, Closer | None]:
-        """`spawner`, for a backend that must first open something inside the task group to
-        spawn into (called once, on entry, in the entering task), and what closes that at the
-        exit before the task group closes (``None``: nothing to close)."""
-        return self.spawner(task_group, abort, tasks), None
+        """How a scheduler starts a run's task (a body's, a group child's): ``spawn(fn, *args,
+        name=...)`` starts ``fn(*args)``, and what closes what the backend opened to spawn into
+        (``None``: nothing), called at the exit before the task group closes. Made once, on
+        entry, in the entering task, with the scheduler's task group, the callback that stops
+        everything when a task ends with a base exception (``abort``), and the set of tasks
+        started outside the task group (`join` waits for them). Here, a task of the task group
+        (which waits for its own, and hands on what they raise)."""
+        return task_group.start_soon, None
 
     async def join(self, tasks: set[Any]) -> None:
         """Wait for the tasks in ``tasks`` (started by the spawner outside the task group)

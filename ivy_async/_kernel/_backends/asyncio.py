@@ -12,7 +12,7 @@ of its own until the release (it was not released, and no body code runs), so ca
 parked runs at once costs one wake-up each. (Python 3.10 has no ``Task.cancelling()``: there
 asyncio gets the portable backend.) A sleeper awaits a plain future of its own.
 
-A body's task is the loop's own task (`AsyncioBackend.spawner`), not an anyio task-group child,
+A body's task is the loop's own task (`AsyncioBackend.open_spawner`), not an anyio task-group child,
 and the scheduler's internal events are plain futures (`FutureEvent`): anyio's task handle and
 ``anyio.Event`` are most of a run's memory and a sixth of a handover.
 
@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import anyio
 
-from ivy_async._kernel._backends import Backend, Spawn
+from ivy_async._kernel._backends import Backend, Closer, Spawn
 from ivy_async._kernel._park import FastPark, Sleep, TickGate, Timers
 
 if TYPE_CHECKING:
@@ -240,12 +240,12 @@ class AsyncioBackend(Backend):
 
     name = "asyncio"
 
-    def spawner(
+    async def open_spawner(
         self,
         task_group: anyio.abc.TaskGroup,
         abort: Callable[[BaseException], None],
         tasks: set[Any],
-    ) -> Spawn:
+    ) -> tuple[Spawn, Closer | None]:
         """A run's task straight on the loop, without anyio's task handle (its own cancel
         scope, event, wrapper coroutine and done callback: half a coroutine run's memory, a
         sixth of a handover). The run's own cancel scope (a group child's own scope) is what
@@ -271,7 +271,7 @@ class AsyncioBackend(Backend):
             tasks.add(task)
             task.add_done_callback(done)
 
-        return spawn
+        return spawn, None
 
     def event(self) -> FutureEvent:
         return FutureEvent(asyncio.get_running_loop().create_future())

@@ -66,7 +66,6 @@ class Verdict(enum.Enum):
 
 class Arbiter:
     __slots__ = (
-        "_arrival",
         "_arrivals",
         "_lines",
         "_older",
@@ -81,11 +80,11 @@ class Arbiter:
         self.draining: dict[Hashable, Run] = {}
         self._older: dict[Hashable, dict[Run, None]] = {}
         # Every waiter, and the one requirement whose line it is parked in (None: it has none).
-        self._waiting: dict[Run, Hashable | None] = {}
+        # Every waiter: the one requirement whose line it is parked in (None: it has none), and
+        # its arrival number (its place among equal priorities).
+        self._waiting: dict[Run, tuple[Hashable | None, int]] = {}
         self._lines: dict[Hashable, _Line] = {}
         self._wanted: dict[Hashable, int] = {}  # how many waiters want each requirement
-        # Every waiter's arrival in the line (its place among equal priorities).
-        self._arrival: dict[Run, int] = {}
         self._arrivals = 0
 
     # -- the decision table -------------------------------------------------------------------
@@ -174,7 +173,7 @@ class Arbiter:
     def enqueue(self, run: Run) -> None:
         """``run`` joins the line (queued, or just suspended) behind every waiter already in it."""
         self._arrivals += 1
-        self._arrival[run] = self._arrivals
+        arrival = self._arrivals
         wanted = self._wanted
         for req in run._requires.declared:
             wanted[req] = wanted.get(req, 0) + 1
@@ -183,17 +182,16 @@ class Arbiter:
         blocker = self._blocker(run)
         if blocker is None:
             blocker = next(iter(run._requires.declared), None)
-        self._waiting[run] = blocker
+        self._waiting[run] = (blocker, arrival)
         if blocker is not None:
-            self._park(run, blocker)
+            self._park(run, blocker, arrival)
 
     def withdraw(self, run: Run) -> None:
         """``run`` leaves the line (it ends, or it is served); a no-op if it is not in it."""
         waiting = self._waiting
         if run not in waiting:
             return
-        parked = waiting.pop(run)
-        del self._arrival[run]
+        parked = waiting.pop(run)[0]
         wanted = self._wanted
         for req in run._requires.declared:
             left = wanted[req] - 1
@@ -214,8 +212,8 @@ class Arbiter:
 
     def waiting(self) -> list[Run]:
         """Every waiter, in the order it would be served."""
-        arrival = self._arrival
-        return sorted(self._waiting, key=lambda run: (-run._priority, arrival[run]))
+        waiting = self._waiting
+        return sorted(waiting, key=lambda run: (-run._priority, waiting[run][1]))
 
     def is_wanted(self, req: Hashable) -> bool:
         return req in self._wanted
@@ -254,8 +252,9 @@ class Arbiter:
                 for r in run._requires.declared:
                     owner[r] = run  # provisional; the scheduler calls claim() for preds
             else:
-                waiting[run] = blocker
-                self._park(run, blocker)
+                arrival = waiting[run][1]
+                waiting[run] = (blocker, arrival)
+                self._park(run, blocker, arrival)
                 line.live -= 1
                 if not line.live:
                     del lines[req]
@@ -275,12 +274,12 @@ class Arbiter:
                 return req
         return None
 
-    def _park(self, run: Run, req: Hashable) -> None:
+    def _park(self, run: Run, req: Hashable, arrival: int) -> None:
         line = self._lines.get(req)
         if line is None:
             line = self._lines[req] = _Line()
         line.live += 1
-        heapq.heappush(line.heap, (-run._priority, self._arrival[run], run))
+        heapq.heappush(line.heap, (-run._priority, arrival, run))
 
     def _push_front(
         self, fronts: list[tuple[int, int, Hashable]], req: Hashable, line: _Line
@@ -298,7 +297,7 @@ class Arbiter:
     def _parked_here(self, entry: tuple[int, int, Run], req: Hashable) -> bool:
         """Is ``entry`` of ``req``'s line live (its waiter is still parked there, since then)?"""
         run = entry[2]
-        return self._arrival.get(run) == entry[1] and self._waiting.get(run, _NOWHERE) == req
+        return self._waiting.get(run) == (req, entry[1])
 
     def table_sizes(self) -> dict[str, int]:
         """The size of every table that could grow (for the soak and the stateful suite)."""
@@ -307,7 +306,6 @@ class Arbiter:
             "draining": len(self.draining),
             "older": len(self._older),
             "waiting": len(self._waiting),
-            "arrivals": len(self._arrival),
             "wanted": len(self._wanted),
             "lines": len(self._lines),
             # Bounded by twice the waiters parked plus a little: see withdraw().
@@ -325,5 +323,3 @@ class _Line:
         self.heap: list[tuple[int, int, Run]] = []
         self.live = 0
 
-
-_NOWHERE = object()  # the parked requirement of a run that is not in the line

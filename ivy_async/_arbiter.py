@@ -322,4 +322,3 @@ class _Line:
     def __init__(self) -> None:
         self.heap: list[tuple[int, int, Run]] = []
         self.live = 0
-

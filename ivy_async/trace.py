@@ -245,7 +245,7 @@ class TraceRecorder(ClosedOnExit):
             self._on_frame(run, activation, started)
 
         track.watcher = watcher
-        frames = kernel_of_run(run).frames(run)
+        frames = kernel_of_run(run).watched_frames(run)
         frames.watch(watcher)
         for frame in frames:  # already running when the recording began
             track.children[frame] = time
@@ -254,7 +254,7 @@ class TraceRecorder(ClosedOnExit):
         self._close_children(run, track, time, **end)
         track.children.clear()
         if track.watcher is not None:
-            kernel_of_run(run).frames(run).unwatch(track.watcher)
+            kernel_of_run(run).watched_frames(run).unwatch(track.watcher)
         track.watcher = None
 
     def _on_frame(self, run: Run, activation: Activation, started: bool) -> None:

@@ -26,8 +26,9 @@ one place it is documented; nothing else of the package is for use outside it.
   ``start_service(fn, *args, name=...)`` (a task that runs no command code), ``spawn(fn, *args,
   name=...)`` (a run's task, through the backend), ``report(run, what, exc)``,
   ``keep_failure(exc)``, ``abort(exc, run=None)``, ``accepting()``, ``is_paused(run)``,
-  ``is_finalized(run)``, ``frames(run)``, ``push_frame``/``pop_frame``, ``strands(run)``,
-  ``add_strand``/``drop_strand``, ``since(run)``, ``activation(run)``, ``wake_at(run)``,
+  ``is_finalized(run)``, ``frames(run)`` (``watched_frames(run)`` to watch them),
+  ``push_frame``/``pop_frame``, ``strands(run)``, ``add_strand``/``drop_strand``,
+  ``since(run)``, ``activation(run)``, ``wake_at(run)``,
   ``now()`` (the scheduler's time: never raises for a failing clock, it holds the last good
   reading) and ``read_clock(what, then)`` (raises ``ClockError`` when the clock fails); and the
   parts' public methods it holds: ``ledger`` (`Ledger`: ``owe_slice``/``pay_slice`` for a

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextvars
 import logging
-from collections.abc import Callable, Coroutine, Hashable
+from collections.abc import Callable, Coroutine, Hashable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import anyio
@@ -448,9 +448,15 @@ class Kernel:
         """``run``'s end hook has returned and its waiters were told."""
         return run._rec.finalized
 
-    def frames(self, run: Run) -> Frames:
-        """``run``'s frames (its children running inline), outermost first: read them (or
-        watch them), or `push_frame` and `pop_frame`."""
+    def frames(self, run: Run) -> Sequence[Activation]:
+        """``run``'s frames (its children running inline), outermost first, to read (`push_frame`
+        and `pop_frame` change them; `watched_frames` tells of each change)."""
+        frames = run._rec.frames
+        return () if frames is None else frames
+
+    def watched_frames(self, run: Run) -> Frames:
+        """``run``'s frames as the object that tells its watchers of each frame that starts or
+        ends (the trace recorder watches it), made if the run has none yet."""
         frames = run._rec.frames
         if frames is None:
             frames = run._rec.frames = Frames()
@@ -458,7 +464,7 @@ class Kernel:
 
     def push_frame(self, run: Run, activation: Activation) -> None:
         """A child starts running inline in ``run``."""
-        self.frames(run).append(activation)
+        self.watched_frames(run).append(activation)
 
     def pop_frame(self, run: Run, activation: Activation) -> None:
         """That child has ended (nothing if it is no longer a frame of ``run``)."""

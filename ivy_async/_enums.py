@@ -74,13 +74,16 @@ class RunState(enum.Enum):
     REJECTED = "rejected"
     CANCELLED = "cancelled"
 
-    @property
-    def live(self) -> bool:
-        """True for the states in which the run still waits or works."""
-        return self._value_ in _LIVE  # (by value: hashing a member runs Enum's Python __hash__)
+    live: bool
+    """True for the states in which the run still waits or works."""
 
 
-_LIVE = frozenset({RunState.QUEUED.value, RunState.RUNNING.value, RunState.SUSPENDED.value})
+# A plain attribute of each member, set once: reading it is no call (a property was one, and
+# testing membership in a set of members ran Enum's Python ``__hash__``), so the hot paths
+# read ``state.live`` as they would a field.
+for _state in RunState:
+    _state.live = _state in (RunState.QUEUED, RunState.RUNNING, RunState.SUSPENDED)
+del _state
 
 
 # -- internal kinds (not exported) ----------------------------------------------------------------

@@ -48,7 +48,7 @@ if TYPE_CHECKING:
 
 __all__ = ["Strand", "drive"]
 
-# Checked by identity: RunState.live is a (slow) property. A strand's run is never QUEUED.
+# Tested by identity: a strand's run is never QUEUED, so these two tell whether it still lives.
 _RUNNING = RunState.RUNNING
 _SUSPENDED = RunState.SUSPENDED
 

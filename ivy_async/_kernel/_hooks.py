@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import anyio
 
 from ivy_async._current import Inside, inside, scheduler_var
-from ivy_async._enums import EndCondition, RunState
+from ivy_async._enums import EndCondition
 from ivy_async._errors import HookTimeoutError
 
 if TYPE_CHECKING:
@@ -37,11 +37,6 @@ __all__ = [
     "resume_calls",
     "suspension_calls",
 ]
-
-
-_RUNNING = RunState.RUNNING
-_SUSPENDED = RunState.SUSPENDED
-_QUEUED = RunState.QUEUED
 
 
 class HookCall:
@@ -139,10 +134,8 @@ class Hooks:
         record = kernel.record
         pending: Pending = []
         for call in calls:
-            if call.passing:
-                state = run.state  # (by identity: RunState.live is a property, a call)
-                if state is not _RUNNING and state is not _SUSPENDED and state is not _QUEUED:
-                    continue
+            if call.passing and not run.state.live:
+                continue
             held = record.enter(run, call.label)
             try:
                 result = call.fn(*call.args)

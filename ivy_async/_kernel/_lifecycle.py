@@ -72,7 +72,7 @@ logger = logging.getLogger("ivy_async")
 
 Job = Callable[..., None]
 
-# Checked by identity on the hot paths (RunState.live is a property: a call).
+# The states the hot paths test a run against, by identity.
 _RUNNING = RunState.RUNNING
 _SUSPENDED = RunState.SUSPENDED
 _QUEUED = RunState.QUEUED
@@ -390,9 +390,7 @@ class Lifecycle:
     # -- stopping: the hooks that end or suspend a run -----------------------------------------
 
     def _suspension_hooks(self, run: Run) -> None:
-        state = run.state
-        ended = state is not _RUNNING and state is not _SUSPENDED and state is not _QUEUED
-        if ended or not run._rec.draining:
+        if not run.state.live or not run._rec.draining:
             return  # ended meanwhile: the terminal path stops it
         calls: list[HookCall] = []
         if not run._rec.hooks_suspended:
@@ -403,8 +401,7 @@ class Lifecycle:
         self._kernel.hooks.then(run, calls, self._suspension_done)
 
     def _suspension_done(self, run: Run) -> None:
-        state = run.state
-        if (state is _RUNNING or state is _SUSPENDED or state is _QUEUED) and run._rec.draining:
+        if run.state.live and run._rec.draining:
             self.stopped(run, terminal=False)
 
     def _step_end_hooks(self, run: Run) -> None:
